@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Installs oavat into ./.venv (created if missing).
+#   bash deploy/install.sh          # runtime
+#   bash deploy/install.sh --dev    # runtime + test tools
+# Order matters:
+#  1. torch==2.13.0 first: the CPU wheel; an unpinned torch pulls a multi-GB CUDA build.
+#  2. the project (editable).
+#  3. djitellopy drags in the GUI `opencv-python`, which overwrites the headless build's
+#     `cv2` folder and needs libGL: remove it and reinstall the headless build on top.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-python3}
+extras=""
+[ "${1:-}" = "--dev" ] && extras="[dev]"
+if [ ! -x .venv/bin/python ]; then
+  "$PY" -m venv .venv
+fi
+pip() { .venv/bin/python -m pip "$@"; }
+pip install -q --upgrade pip
+if ! .venv/bin/python -c "import torch" 2>/dev/null; then
+  pip install -q "torch==2.13.0"
+fi
+pip install -q -e ".${extras}"
+if pip show -q opencv-python >/dev/null 2>&1; then
+  pip uninstall -q -y opencv-python
+fi
+headless=$(.venv/bin/python -c "import importlib.metadata as m; print(m.version('opencv-python-headless'))")
+pip install -q --force-reinstall --no-deps "opencv-python-headless==${headless}"
+.venv/bin/python -c "import cv2, torch, zenoh, av; print('oavat installed: cv2', cv2.__version__, 'torch', torch.__version__, 'zenoh', zenoh.__version__ if hasattr(zenoh, '__version__') else '?')"

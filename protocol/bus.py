@@ -1,0 +1,96 @@
+"""Zenoh session set-up shared by the service, the workers and the clients.
+
+Config is layered: an optional Zenoh JSON5 file, then explicit endpoints, then `KEY:VALUE`
+overrides (the zenoh-python examples' `--cfg`). Multicast scouting is off unless asked for, so
+tests and deployments connect only through configured endpoints.
+"""
+from __future__ import annotations
+
+import json
+import socket
+from dataclasses import dataclass, field
+from typing import Optional, Sequence
+
+import zenoh
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """How to open a Zenoh session.
+
+    mode: "peer" or "client". listen/connect: endpoint strings such as "tcp/127.0.0.1:7447".
+    config_file: a Zenoh JSON5 file applied first. overrides: ("key/path", "json5 value") pairs.
+    """
+
+    mode: str = "peer"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    config_file: Optional[str] = None
+    multicast_scouting: bool = False
+    overrides: tuple[tuple[str, str], ...] = field(default_factory=tuple)
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("peer", "client", "router"):
+            raise ValueError(f"bus mode must be peer, client or router, got {self.mode!r}")
+        for ep in self.listen + self.connect:
+            if "/" not in ep:
+                raise ValueError(f"endpoint must look like 'tcp/HOST:PORT', got {ep!r}")
+
+    def to_zenoh(self) -> zenoh.Config:
+        conf = zenoh.Config.from_file(self.config_file) if self.config_file else zenoh.Config()
+        conf.insert_json5("mode", json.dumps(self.mode))
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        if self.listen or not self.config_file:
+            conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        if self.connect:
+            conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        for key, value in self.overrides:
+            conf.insert_json5(key, value)
+        return conf
+
+    def to_args(self) -> list[str]:
+        """CLI arguments that reproduce this config in a child process (see `add_bus_args`)."""
+        args = ["--bus-mode", self.mode]
+        for ep in self.listen:
+            args += ["--listen", ep]
+        for ep in self.connect:
+            args += ["--connect", ep]
+        if self.config_file:
+            args += ["--zenoh-config", self.config_file]
+        for key, value in self.overrides:
+            args += ["--cfg", f"{key}:{value}"]
+        return args
+
+
+def open_session(config: BusConfig) -> zenoh.Session:
+    """Open a Zenoh session (blocks until the runtime is up, ~10-100 ms)."""
+    return zenoh.open(config.to_zenoh())
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """An ephemeral TCP port that was free a moment ago (for tests and local set-ups)."""
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def add_bus_args(parser) -> None:  # argparse.ArgumentParser; untyped to keep protocol light
+    parser.add_argument("--bus-mode", default="peer", choices=["peer", "client"])
+    parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT")
+    parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT")
+    parser.add_argument("--zenoh-config", default=None, metavar="FILE")
+    parser.add_argument("--cfg", action="append", default=[], metavar="KEY:VALUE",
+                        help="zenoh config override, e.g. --cfg 'transport/shared_memory/enabled:false'")
+
+
+def bus_from_args(args) -> BusConfig:
+    overrides: list[tuple[str, str]] = []
+    for item in args.cfg:
+        key, sep, value = item.partition(":")
+        if not sep:
+            raise ValueError(f"--cfg takes KEY:VALUE, got {item!r}")
+        overrides.append((key, value))
+    return BusConfig(mode=args.bus_mode, listen=tuple(args.listen), connect=tuple(args.connect),
+                     config_file=args.zenoh_config, overrides=tuple(overrides))
+
+

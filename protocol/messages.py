@@ -1,0 +1,189 @@
+"""Message types that cross a process or a network.
+
+Every message is a frozen, keyword-only msgspec Struct, tagged with its `kind`, carrying:
+- `v`: schema version (see `protocol.version`);
+- `seq`: the publisher's own message counter;
+- `stamp`: publisher's `time.monotonic()` seconds when the message was made. Monotonic clocks
+  are per host: compare a stamp only with the same host's clock. Results are joined with frames
+  through `frame_seq`, and the service measures ages against its own arrival stamp of that frame;
+- `frame_seq`: the video frame the content refers to (-1 where none).
+
+Boxes are `[cx, cy, w, h]` in pixels of the frame described by `frame_width` x `frame_height`
+(see docs/CONVENTIONS.md). Velocities are m/s and rad/s, signs as Tello `rc`.
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+import msgspec
+
+from protocol.version import SCHEMA_VERSION
+
+Box = tuple[float, float, float, float]
+
+
+class _Base(msgspec.Struct, frozen=True, kw_only=True, tag_field="kind"):
+    v: int = SCHEMA_VERSION
+    seq: int = 0
+    stamp: float = 0.0
+    frame_seq: int = -1
+
+
+class FrameHeader(_Base, tag="frame"):
+    """Header of a raw frame; the pixel buffer follows it on the wire (see `codec.encode_frame`).
+
+    `stamp` is the service's monotonic time when the frame's last byte arrived; `wall` the wall
+    clock then (for logs). `scale` is width / source width (workers may get a downscaled copy).
+    """
+
+    vehicle: str
+    wall: float
+    width: int
+    height: int
+    pixel_format: str = "rgb24"
+    scale: float = 1.0
+
+
+class CategoryLabels(_Base, tag="labels"):
+    """Simulator category sensor: uint8 label image (0 background, 1..K anonymous instances).
+
+    Never identifies the target; instances are ordered by position only.
+    """
+
+    width: int
+    height: int
+    data: bytes
+
+
+class CandidateMsg(msgspec.Struct, frozen=True, kw_only=True):
+    box: Box
+    score: float = 1.0
+    similarity: float = 0.0
+
+
+class Detections(_Base, tag="detections"):
+    """Candidates of the target's category in one frame and their prototype similarities."""
+
+    frame_width: int
+    frame_height: int
+    candidates: list[CandidateMsg] = []
+    best: Optional[int] = None  # index into candidates of the match above eta_s, else None
+    prototype_version: int = 0
+    latency_ms: float = 0.0
+
+
+class PrototypeUpdate(_Base, tag="prototype"):
+    """A prototype vector (float32 little-endian bytes, L2-normalised) and where it came from."""
+
+    version: int
+    dims: int
+    vector: bytes
+    source: str = "offline"  # "offline" | "ema" | "average"
+    descriptor: str = ""
+
+
+class TrackState(_Base, tag="track"):
+    """Tracking worker output for one frame.
+
+    `phase` is one of "detect", "track", "predict", "plan". `box` is the filtered box (None when
+    no estimate exists); `kalman` the 8-D state [x, y, w, h, dx, dy, dw, dh] (px, px/s) used by
+    the service to extrapolate the box to the present; `events` the phase transitions this step.
+    """
+
+    phase: str
+    frame_width: int
+    frame_height: int
+    box: Optional[Box] = None
+    confidence: float = 0.0
+    kalman: Optional[tuple[float, ...]] = None
+    lost_frames: int = 0
+    events: list[str] = []
+    latency_ms: float = 0.0
+
+
+class PlannedPath(_Base, tag="plan"):
+    """A recovery path from the planner: waypoints (x forward, y left; metres) in the body frame
+    of the drone at the moment of `frame_seq`. `status`: "active", "abandoned", "gave_up"."""
+
+    plan_id: int
+    waypoints: list[tuple[float, float]] = []
+    status: str = "active"
+    reason: str = ""
+    latency_ms: float = 0.0
+
+
+class VelocityCommand(_Base, tag="cmd"):
+    """Command actually sent to the vehicle. `source`: "track", "plan", "hover", "land", "idle"."""
+
+    v_forward: float
+    v_lateral: float
+    v_vertical: float
+    yaw_rate: float
+    source: str
+    rc: tuple[int, int, int, int] = (0, 0, 0, 0)
+    reason: str = ""
+
+
+class Health(_Base, tag="health"):
+    """Periodic worker health: step rate (Hz), step latency percentiles (ms), error counters."""
+
+    worker: str
+    pid: int
+    state: str = "running"
+    steps: int = 0
+    rate_hz: float = 0.0
+    p50_ms: float = 0.0
+    p99_ms: float = 0.0
+    errors: int = 0
+    dropped: int = 0
+
+
+class Telemetry(_Base, tag="telemetry"):
+    """Service telemetry (>= 10 Hz)."""
+
+    vehicle: str
+    lifecycle: str
+    phase: str
+    armed: bool
+    flying: bool
+    box: Optional[Box] = None
+    confidence: float = 0.0
+    command: Optional[VelocityCommand] = None
+    frame_rate_hz: float = 0.0
+    command_rate_hz: float = 0.0
+    latency_p50_ms: float = 0.0
+    latency_p99_ms: float = 0.0
+    battery: int = -1
+    workers: dict[str, str] = {}
+    dropped: dict[str, int] = {}
+
+
+class OperatorRequest(_Base, tag="op_request"):
+    """An operator request. `auth` is HMAC-SHA256 (hex) over `signing_bytes()`, keyed with the
+    service's shared secret. `wall` and `nonce` bound replay (the service refuses old or reused)."""
+
+    op: str
+    request_id: str
+    wall: float
+    nonce: str
+    payload: bytes = b""
+    auth: str = ""
+
+    def signing_bytes(self) -> bytes:
+        """Canonical bytes covered by the HMAC: every field except `auth`."""
+        return msgspec.msgpack.encode(
+            [self.v, self.op, self.request_id, self.wall, self.nonce, self.payload]
+        )
+
+
+class OperatorReply(_Base, tag="op_reply"):
+    request_id: str
+    ok: bool
+    message: str = ""
+    status: dict[str, str] = {}
+
+
+MESSAGE_TYPES: tuple[type, ...] = (
+    FrameHeader, CategoryLabels, Detections, PrototypeUpdate, TrackState, PlannedPath,
+    VelocityCommand, Health, Telemetry, OperatorRequest, OperatorReply,
+)
