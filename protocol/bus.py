@@ -3,6 +3,11 @@
 Config is layered: an optional Zenoh JSON5 file, then explicit endpoints, then `KEY:VALUE`
 overrides (the zenoh-python examples' `--cfg`). Multicast scouting is off unless asked for, so
 tests and deployments connect only through configured endpoints.
+
+Topology: the service's session is a Zenoh *router*; workers and clients are *clients* of it
+(or of another router it is connected to). Two zenoh *peers* that do not listen cannot reach
+each other through a third peer, so worker-to-worker results (detections -> tracking) need
+the router.
 """
 from __future__ import annotations
 
@@ -75,7 +80,8 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
 
 
 def add_bus_args(parser) -> None:  # argparse.ArgumentParser; untyped to keep protocol light
-    parser.add_argument("--bus-mode", default="peer", choices=["peer", "client"])
+    parser.add_argument("--bus-mode", default="client", choices=["peer", "client", "router"],
+                        help="zenoh mode (workers and clients: client of the service's router)")
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT")
     parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT")
     parser.add_argument("--zenoh-config", default=None, metavar="FILE")

@@ -1,0 +1,50 @@
+"""`oavat`: one command, many subcommands. Each lives in its own module with a `main(argv)`;
+this file only dispatches (imports are lazy so `oavat operator` does not load torch)."""
+from __future__ import annotations
+
+import importlib
+import sys
+from typing import Optional
+
+# command words -> "module:function"
+COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
+    ("demo",): ("service.demo:main", "run the simulator as a virtual drone with the full service"),
+    ("serve",): ("service.daemon:main", "the ground-station daemon (same as oavat-serve)"),
+    ("operator",): ("service.operator_client:main", "remote operator client (status, set-target, arm, ...)"),
+    ("telemetry",): ("service.telemetry_client:main", "subscribe to telemetry; print or record JSON lines"),
+    ("sim-tello",): ("sim.tello.emulator:main", "Tello SDK emulator on loopback (UDP), camera = simulator"),
+    ("bench", "hotloop"): ("bench.hotloop:main", "hot-loop latency benchmark (H.264 at 35 FPS)"),
+    ("bench", "track"): ("bench.track:main", "closed-loop tracking benchmark in the simulator"),
+    ("prototype", "build"): ("service.prototype_cli:main", "build a target prototype from reference images"),
+    ("eval-video",): ("bench.eval_video:main", "passive evaluation on videos with ground-truth boxes"),
+    ("planner", "collect"): ("bench.planner.collect:main", "generate the planning data set"),
+    ("planner", "train"): ("bench.planner.train:main", "train the diffusion planner"),
+    ("planner", "eval"): ("bench.planner.eval:main", "evaluate planners on held-out samples"),
+}
+
+
+def _usage() -> str:
+    lines = ["usage: oavat COMMAND [ARGS...]", "", "commands:"]
+    for words, (_, help_text) in COMMANDS.items():
+        lines.append(f"  {' '.join(words):<20} {help_text}")
+    return "\n".join(lines)
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(_usage())
+        return 0
+    for words in sorted(COMMANDS, key=len, reverse=True):
+        if tuple(argv[:len(words)]) == words:
+            target, _ = COMMANDS[words]
+            module_name, func = target.split(":")
+            module = importlib.import_module(module_name)
+            result = getattr(module, func)(argv[len(words):])
+            return int(result or 0)
+    print(f"oavat: unknown command {' '.join(argv[:2])!r}\n\n{_usage()}", file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

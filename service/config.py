@@ -1,0 +1,213 @@
+"""Validated configuration of the ground-station service, layered file -> environment -> CLI.
+
+Each component has one frozen dataclass with its defaults next to it; `__post_init__` names the
+bad field and value. `load_config(path, env, overrides)` builds the whole `ServiceConfig`.
+Environment variables: `OAVAT_<SECTION>__<FIELD>` (e.g. `OAVAT_MERGE__TRACK_TIMEOUT_S=0.3`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Optional
+
+from protocol.keys import validate_vehicle
+
+
+def _positive(obj: Any, *names: str) -> None:
+    for n in names:
+        v = getattr(obj, n)
+        if not (isinstance(v, (int, float)) and v > 0):
+            raise ValueError(f"{type(obj).__name__}.{n} must be > 0, got {v!r}")
+
+
+@dataclass(frozen=True)
+class SourceConfig:
+    """Where video comes from. kind: "sim" (in-process simulator = virtual drone), "tello",
+    "udp" (raw H.264 datagrams on host:port), "file" (a video file)."""
+
+    kind: str = "sim"
+    host: str = "192.168.10.1"  # Tello's address; the emulator uses 127.0.0.1
+    port: int = 11111
+    path: str = ""
+    fps: float = 30.0
+    sim_map: str = "complex_room"
+    sim_seed: int = 0
+    sim_width: int = 160
+    sim_height: int = 120
+    tello_command_port: int = 8889
+    tello_state_port: int = 8890
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("sim", "tello", "udp", "file"):
+            raise ValueError(f"source.kind must be sim, tello, udp or file, got {self.kind!r}")
+        _positive(self, "fps", "sim_width", "sim_height")
+        if self.kind == "file" and not self.path:
+            raise ValueError("source.path is required when source.kind is 'file'")
+
+
+@dataclass(frozen=True)
+class MergeConfig:
+    """Command merge and watchdog (seconds; monotonic clock).
+
+    track_timeout_s: a track state whose frame arrived longer ago than this means hover.
+    plan_timeout_s: a planned path older than this is dropped.
+    land_after_no_video_s: no decoded frame for this long means land.
+    """
+
+    track_timeout_s: float = 0.35
+    plan_timeout_s: float = 3.0
+    land_after_no_video_s: float = 3.0
+    hover_after_no_video_s: float = 0.3
+    max_v_forward: float = 1.0
+    max_v_lateral: float = 1.0
+    max_v_vertical: float = 0.6
+    max_yaw_rate: float = 1.5
+    slew_v: float = 4.0  # m/s^2
+    slew_yaw: float = 8.0  # rad/s^2
+
+    def __post_init__(self) -> None:
+        _positive(self, *[f.name for f in dataclasses.fields(self)])
+
+
+@dataclass(frozen=True)
+class RcConfig:
+    """Mapping of physical commands to Tello `rc` integers in [-100, 100]: the speed at 100."""
+
+    full_scale_v: float = 1.0  # m/s at rc 100 (horizontal)
+    full_scale_vz: float = 1.0  # m/s at rc 100 (vertical)
+    full_scale_yaw: float = 1.745  # rad/s at rc 100 (100 deg/s)
+
+    def __post_init__(self) -> None:
+        _positive(self, "full_scale_v", "full_scale_vz", "full_scale_yaw")
+
+
+@dataclass(frozen=True)
+class WorkersConfig:
+    """Worker processes started by the supervisor and how they are watched."""
+
+    enabled: tuple[str, ...] = ("detection", "tracking", "planner")
+    frame_width: int = 320  # workers get a downscaled copy no wider than this
+    silent_timeout_s: float = 3.0  # no health report for this long: restart
+    restart_backoff_s: float = 0.5
+    restart_backoff_max_s: float = 10.0
+    stop_timeout_s: float = 3.0
+    segmenter: str = "auto"  # "auto": sim labels for the sim source, else the CPU default
+    descriptor: str = "hsv"
+    planner_checkpoint: str = ""  # "" = the shipped checkpoint; "straight" = straight-line baseline
+
+    def __post_init__(self) -> None:
+        for w in self.enabled:
+            if w not in ("detection", "tracking", "planner"):
+                raise ValueError(f"workers.enabled: unknown worker {w!r}")
+        _positive(self, "frame_width", "silent_timeout_s", "restart_backoff_s",
+                  "restart_backoff_max_s", "stop_timeout_s")
+
+
+@dataclass(frozen=True)
+class OperatorConfig:
+    """Operator interface: requests must carry HMAC-SHA256 with this secret. An empty secret
+    refuses every request (there is no unauthenticated mode)."""
+
+    secret: str = ""
+    max_clock_skew_s: float = 30.0
+
+    def __post_init__(self) -> None:
+        _positive(self, "max_clock_skew_s")
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    vehicle: str = "tello"
+    bus_mode: str = "router"  # the service routes for its workers and clients
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    connect: tuple[str, ...] = ()
+    zenoh_config: Optional[str] = None
+    telemetry_hz: float = 10.0
+    auto_arm: bool = False  # arm and take off as soon as running (the demo does)
+    reference_image: str = ""  # target set at start (else via `oavat operator set-target`)
+    prototype: str = ""  # or a prebuilt prototype .npz
+    source: SourceConfig = field(default_factory=SourceConfig)
+    merge: MergeConfig = field(default_factory=MergeConfig)
+    rc: RcConfig = field(default_factory=RcConfig)
+    workers: WorkersConfig = field(default_factory=WorkersConfig)
+    operator: OperatorConfig = field(default_factory=OperatorConfig)
+
+    def __post_init__(self) -> None:
+        validate_vehicle(self.vehicle)
+        _positive(self, "telemetry_hz")
+
+
+_SECTIONS = {"source": SourceConfig, "merge": MergeConfig, "rc": RcConfig,
+             "workers": WorkersConfig, "operator": OperatorConfig}
+
+
+def _coerce(cls: type, name: str, value: Any) -> Any:
+    fld = {f.name: f for f in dataclasses.fields(cls)}.get(name)
+    if fld is None:
+        raise ValueError(f"unknown option {cls.__name__}.{name}")
+    default = fld.default if fld.default is not dataclasses.MISSING else fld.default_factory()
+    if isinstance(value, str):
+        if isinstance(default, bool):
+            return value.strip().lower() in ("1", "true", "yes", "on")
+        if isinstance(default, int):
+            return int(value)
+        if isinstance(default, float):
+            return float(value)
+        if isinstance(default, tuple):
+            return tuple(v for v in value.split(",") if v)
+    if isinstance(default, tuple) and isinstance(value, list):
+        return tuple(value)
+    return value
+
+
+def _merge(base: dict[str, Any], cls: type, updates: Mapping[str, Any]) -> None:
+    for key, value in updates.items():
+        if key in _SECTIONS and cls is ServiceConfig:
+            section = base.setdefault(key, {})
+            if not isinstance(value, Mapping):
+                raise ValueError(f"config section [{key}] must be a table, got {value!r}")
+            for k, v in value.items():
+                section[k] = _coerce(_SECTIONS[key], k, v)
+        else:
+            base[key] = _coerce(cls, key, value)
+
+
+def load_config(path: Optional[str | Path] = None, env: Optional[Mapping[str, str]] = None,
+                overrides: Optional[Mapping[str, Any]] = None) -> ServiceConfig:
+    """Build a ServiceConfig: defaults <- TOML file <- OAVAT_* environment <- `overrides`.
+
+    `overrides` uses dotted names ("merge.track_timeout_s": 0.3) or top-level names.
+    Raises ValueError naming the bad option, FileNotFoundError for a missing file.
+    """
+    raw: dict[str, Any] = {}
+    if path:
+        p = Path(path)
+        if not p.is_file():
+            raise FileNotFoundError(f"config file not found: {p}")
+        with p.open("rb") as fh:
+            _merge(raw, ServiceConfig, tomllib.load(fh))
+    env = os.environ if env is None else env
+    for name, value in env.items():
+        if not name.startswith("OAVAT_") or name in ("OAVAT_LOG_LEVEL", "OAVAT_SECRET"):
+            continue
+        dotted = name[len("OAVAT_"):].lower().replace("__", ".")
+        _apply_dotted(raw, dotted, value)
+    if "OAVAT_SECRET" in env:
+        raw.setdefault("operator", {})["secret"] = env["OAVAT_SECRET"]
+    for dotted, value in (overrides or {}).items():
+        _apply_dotted(raw, dotted, value)
+    sections = {k: _SECTIONS[k](**raw.pop(k)) for k in list(raw) if k in _SECTIONS}
+    return ServiceConfig(**raw, **sections)
+
+
+def _apply_dotted(raw: dict[str, Any], dotted: str, value: Any) -> None:
+    section, _, name = dotted.rpartition(".")
+    if section:
+        if section not in _SECTIONS:
+            raise ValueError(f"unknown config section {section!r} in {dotted!r}")
+        raw.setdefault(section, {})[name] = _coerce(_SECTIONS[section], name, value)
+    else:
+        raw[name] = _coerce(ServiceConfig, name, value)

@@ -1,0 +1,185 @@
+"""`oavat-serve`: the ground-station daemon.
+
+    oavat-serve [--config oavat.toml] [--source sim|tello|udp|file] [--set SECTION.FIELD=VALUE ...]
+
+Config is layered: defaults <- TOML file <- OAVAT_* environment <- --set / flags
+(see deploy/oavat.example.toml). Runs on uvloop until SIGINT/SIGTERM, then stops in stages.
+"""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import os
+import sys
+from dataclasses import dataclass
+from typing import Any, Callable, Optional
+
+from algorithms.control.follow import FollowController
+from algorithms.planning.follower import PathFollower
+from protocol.bus import BusConfig
+from service.app import GroundStation
+from service.config import ServiceConfig, load_config
+from service.supervisor import Supervisor, worker_command
+from service.vehicle import RecordingVehicle, TelloVehicle
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Assembly:
+    """A station and the start/stop of its video source."""
+
+    station: GroundStation
+    start_source: Callable[[], None]
+    stop_source: Callable[[], None]
+    sim_drone: Any = None
+
+
+def worker_commands(cfg: ServiceConfig, segmenter: str) -> dict[str, list[str]]:
+    """argv of each enabled worker, connected to the service's own endpoints."""
+    bus_args = BusConfig(mode="client", connect=cfg.listen or cfg.connect, config_file=cfg.zenoh_config).to_args()
+    extra = {
+        "detection": ["--segmenter", segmenter, "--descriptor", cfg.workers.descriptor],
+        "tracking": [],
+        "planner": ["--checkpoint", cfg.workers.planner_checkpoint] if cfg.workers.planner_checkpoint else [],
+    }
+    return {name: worker_command(f"workers.{name}", cfg.vehicle, bus_args, extra[name])
+            for name in cfg.workers.enabled}
+
+
+def _video_pipeline(cfg: ServiceConfig, station_ref: list):
+    """Decoder thread fed by a UDP or file source, delivering into the station."""
+    from service.video.decoder import H264Decoder
+    from service.video.sources import FileSource, UdpH264Source
+
+    def deliver(frame) -> None:
+        station_ref[0].submit_frame(frame.rgb, frame.t_arrival)
+
+    if cfg.source.kind == "file":
+        src = FileSource(cfg.source.path, fps=cfg.source.fps, loop=True)
+        return (lambda: src.start(deliver)), src.stop
+    decoder = H264Decoder(on_frame=deliver)
+    src = UdpH264Source("0.0.0.0" if cfg.source.kind == "tello" else cfg.source.host, cfg.source.port)
+
+    def start() -> None:
+        decoder.start()
+        src.start(decoder.feed)
+
+    def stop() -> None:
+        src.stop()
+        decoder.stop()
+    return start, stop
+
+
+def assemble(cfg: ServiceConfig, supervise: bool = True) -> Assembly:
+    """Build the station for `cfg` (does not start anything)."""
+    segmenter = cfg.workers.segmenter
+    if segmenter == "auto":
+        segmenter = "sim" if cfg.source.kind == "sim" else "ssd"
+    supervisor = Supervisor(cfg.workers, worker_commands(cfg, segmenter)) if supervise and cfg.workers.enabled else None
+    controller, follower = FollowController(), PathFollower()
+    station_ref: list = [None]
+    sim_drone = None
+    if cfg.source.kind == "sim":
+        from sim import TrackingWorld, WorldConfig
+        from service.sim_drone import SimDrone
+
+        world = TrackingWorld(WorldConfig(map_name=cfg.source.sim_map, seed=cfg.source.sim_seed,
+                                          image_width=cfg.source.sim_width, image_height=cfg.source.sim_height,
+                                          dt=1.0 / cfg.source.fps, max_steps=10 ** 9))
+        sim_drone = SimDrone(world, cfg.rc, keep_frames_every=max(1, int(cfg.source.fps)))
+        vehicle = sim_drone
+        start = lambda: sim_drone.start(station_ref[0].submit_frame)  # noqa: E731
+        stop = sim_drone.stop
+    else:
+        if cfg.source.kind == "tello":
+            vehicle = TelloVehicle(cfg.rc, cfg.source.host, cfg.source.tello_command_port,
+                                   cfg.source.tello_state_port, cfg.source.port)
+        else:
+            vehicle = RecordingVehicle(cfg.rc)
+        start, stop = _video_pipeline(cfg, station_ref)
+        if cfg.source.kind == "tello":
+            base_start = start
+
+            def start() -> None:  # connect (blocks ~1 s) before listening for video
+                vehicle.connect(start_video=True)
+                base_start()
+    station = GroundStation(cfg, vehicle, controller, follower, supervisor)
+    station_ref[0] = station
+    return Assembly(station, start, stop, sim_drone)
+
+
+async def serve(cfg: ServiceConfig, seconds: Optional[float] = None) -> int:
+    asm = assemble(cfg)
+    st = asm.station
+    await st.start()
+    st.install_signal_handlers()
+    try:
+        await asyncio.to_thread(asm.start_source)
+    except Exception as exc:
+        log.error("video source failed to start: %s", exc)
+        await st.stop()
+        return 1
+    try:
+        if seconds:
+            try:
+                await asyncio.wait_for(st.wait_stopped(), timeout=seconds)
+            except asyncio.TimeoutError:
+                pass
+        else:
+            await st.wait_stopped()
+    finally:
+        await asyncio.to_thread(asm.stop_source)
+        await st.stop()
+    return 0
+
+
+def parse_args(argv: Optional[list[str]]) -> tuple[ServiceConfig, argparse.Namespace]:
+    p = argparse.ArgumentParser(prog="oavat-serve", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", default=os.environ.get("OAVAT_CONFIG"))
+    p.add_argument("--vehicle")
+    p.add_argument("--source", choices=["sim", "tello", "udp", "file"])
+    p.add_argument("--listen", action="append")
+    p.add_argument("--connect", action="append")
+    p.add_argument("--secret", help="operator secret (prefer $OAVAT_SECRET)")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
+    p.add_argument("--seconds", type=float, default=None, help="stop after this long (tests, demos)")
+    p.add_argument("--log-level", default=os.environ.get("OAVAT_LOG_LEVEL", "INFO"))
+    args = p.parse_args(argv)
+    overrides: dict[str, Any] = {}
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep:
+            p.error(f"--set takes SECTION.FIELD=VALUE, got {item!r}")
+        overrides[key] = value
+    if args.vehicle:
+        overrides["vehicle"] = args.vehicle
+    if args.source:
+        overrides["source.kind"] = args.source
+    if args.listen:
+        overrides["listen"] = ",".join(args.listen)
+    if args.connect:
+        overrides["connect"] = ",".join(args.connect)
+    if args.secret:
+        overrides["operator.secret"] = args.secret
+    return load_config(args.config, overrides=overrides), args
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    try:
+        cfg, args = parse_args(argv)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"oavat-serve: {exc}", file=sys.stderr)
+        return 2
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        import uvloop
+        return uvloop.run(serve(cfg, args.seconds))
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

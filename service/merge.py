@@ -1,0 +1,182 @@
+"""The command merge: at every frame, the newest results become one velocity command.
+
+Pure and synchronous (called from the hot loop, ~50 µs): it never waits for a worker. Inputs are
+stored as they arrive; `command(now)` decides from their ages:
+
+    no video for land_after_no_video_s           -> land
+    no video for hover_after_no_video_s          -> hover
+    track state missing or its frame too old     -> hover (watchdog)
+    phase "plan" with a fresh active path        -> path follower
+    phase "track"/"predict" with a box           -> box controller on the box extrapolated to now
+    otherwise ("detect", plan not ready, ...)     -> hover
+
+Ages are measured against the service's own arrival stamp of the frame a result refers to, so a
+worker on another host (another monotonic clock) is judged correctly. Output is clipped to the
+speed limits and slew-limited with the measured dt.
+"""
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Optional, Protocol
+
+import numpy as np
+
+from protocol import PlannedPath, TrackState
+from service.config import MergeConfig
+
+
+class BoxController(Protocol):
+    """Box -> action (`algorithms.control.follow.FollowController`). `box` [cx, cy, w, h] px of
+    an image of `image_size` (W, H); dt seconds."""
+
+    def reset(self) -> None: ...
+
+    def act(self, box: Optional[np.ndarray], image_size: tuple[int, int], dt: float) -> np.ndarray: ...
+
+
+class PathTracker(Protocol):
+    """Follows a body-frame path (`algorithms.planning.follower.PathFollower`): `reset(waypoints
+    (T, 2) m)`, `step(dt > 0) -> action`, integrating its own commands as odometry; `done`."""
+
+    done: bool
+
+    def reset(self, path: np.ndarray) -> None: ...
+
+    def step(self, dt: float) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class Command:
+    action: np.ndarray  # (4,) [v_forward, v_lateral, v_vertical, yaw_rate]
+    source: str  # "track" | "plan" | "hover" | "land"
+    reason: str
+    frame_seq: int
+
+
+class FrameClock:
+    """Remembers the service's arrival stamp of the last `capacity` frame sequence numbers."""
+
+    def __init__(self, capacity: int = 512) -> None:
+        self._arrivals: OrderedDict[int, float] = OrderedDict()
+        self.capacity = capacity
+        self.last_seq = -1
+        self.last_arrival: Optional[float] = None
+
+    def add(self, seq: int, arrival: float) -> None:
+        self._arrivals[seq] = arrival
+        if len(self._arrivals) > self.capacity:
+            self._arrivals.popitem(last=False)
+        self.last_seq, self.last_arrival = seq, arrival
+
+    def arrival(self, seq: int) -> Optional[float]:
+        return self._arrivals.get(seq)
+
+
+def extrapolate_box(state: TrackState, dt: float) -> Optional[np.ndarray]:
+    """The state's box moved `dt` seconds ahead with its constant-velocity Kalman state."""
+    if state.kalman is not None and len(state.kalman) == 8:
+        k = np.asarray(state.kalman, dtype=np.float64)
+        box = k[:4] + k[4:] * dt
+    elif state.box is not None:
+        box = np.asarray(state.box, dtype=np.float64)
+    else:
+        return None
+    if not np.all(np.isfinite(box)) or box[2] <= 0 or box[3] <= 0:
+        return None
+    return box
+
+
+class CommandMerger:
+    def __init__(self, cfg: MergeConfig, controller: BoxController,
+                 follower: Optional[PathTracker] = None) -> None:
+        self.cfg = cfg
+        self.controller = controller
+        self.follower = follower
+        self.frames = FrameClock()
+        self.track: Optional[TrackState] = None
+        self.plan: Optional[PlannedPath] = None
+        self._following_plan = -1
+        self._plan_done = -1
+        self._last_action = np.zeros(4)
+        self._last_time: Optional[float] = None
+        self._limits = np.array([cfg.max_v_forward, cfg.max_v_lateral, cfg.max_v_vertical, cfg.max_yaw_rate])
+        self._slew = np.array([cfg.slew_v, cfg.slew_v, cfg.slew_v, cfg.slew_yaw])
+
+    # -- inputs (latest wins; out-of-order results are ignored) ------------------------------
+    def on_frame(self, seq: int, arrival: float) -> None:
+        self.frames.add(seq, arrival)
+
+    def on_track(self, state: TrackState) -> None:
+        if self.track is None or state.frame_seq >= self.track.frame_seq:
+            self.track = state
+
+    def on_plan(self, path: PlannedPath) -> None:
+        if self.plan is None or path.frame_seq >= self.plan.frame_seq:
+            self.plan = path
+
+    # -- decision ------------------------------------------------------------------------------
+    def _age(self, frame_seq: int, now: float) -> float:
+        arrival = self.frames.arrival(frame_seq)
+        return float("inf") if arrival is None else now - arrival
+
+    def _decide(self, now: float, dt: float) -> tuple[np.ndarray, str, str, int]:
+        cfg, zero = self.cfg, np.zeros(4)
+        last = self.frames.last_arrival
+        if last is None or now - last > cfg.land_after_no_video_s:
+            return zero, "land", "no video", self.frames.last_seq
+        if now - last > cfg.hover_after_no_video_s:
+            return zero, "hover", "video stale", self.frames.last_seq
+        st = self.track
+        if st is None:
+            return zero, "hover", "no track state", self.frames.last_seq
+        age = self._age(st.frame_seq, now)
+        if age > cfg.track_timeout_s:
+            return zero, "hover", f"track state stale ({age * 1e3:.0f} ms)", st.frame_seq
+        if st.phase == "plan":
+            return self._follow_plan(now, dt, st)
+        self._following_plan = -1
+        if st.phase in ("track", "predict"):
+            box = extrapolate_box(st, age)
+            if box is not None:
+                action = self.controller.act(box, (st.frame_width, st.frame_height), dt)
+                return action, "track", st.phase, st.frame_seq
+        self.controller.reset()
+        return zero, "hover", f"phase {st.phase}", st.frame_seq
+
+    def _follow_plan(self, now: float, dt: float, st: TrackState) -> tuple[np.ndarray, str, str, int]:
+        zero, plan = np.zeros(4), self.plan
+        if self.follower is None:
+            return zero, "hover", "lost, no planner", st.frame_seq
+        if plan is None or plan.status != "active" or not plan.waypoints:
+            why = plan.reason if plan is not None and plan.reason else "waiting for plan"
+            return zero, "hover", why, st.frame_seq
+        if self._age(plan.frame_seq, now) > self.cfg.plan_timeout_s:
+            return zero, "hover", "plan stale", st.frame_seq
+        if plan.plan_id != self._following_plan:
+            self.follower.reset(np.asarray(plan.waypoints, dtype=np.float64))
+            self._following_plan = plan.plan_id
+        if self._plan_done == plan.plan_id:
+            return zero, "hover", "plan finished", plan.frame_seq
+        action = self.follower.step(max(dt, 1e-3))
+        if self.follower.done:
+            self._plan_done = plan.plan_id
+            return zero, "hover", "plan finished", plan.frame_seq
+        return action, "plan", f"plan {plan.plan_id}", plan.frame_seq
+
+    def command(self, now: float) -> Command:
+        """The command for this instant (monotonic seconds). Non-blocking."""
+        dt = 0.0 if self._last_time is None else max(0.0, now - self._last_time)
+        self._last_time = now
+        action, source, reason, frame_seq = self._decide(now, dt)
+        action = np.asarray(action, dtype=np.float64)
+        if not np.all(np.isfinite(action)):
+            action, source, reason = np.zeros(4), "hover", "non-finite action refused"
+        action = np.clip(action, -self._limits, self._limits)
+        if source in ("track", "plan") and dt > 0:
+            step = self._slew * dt
+            action = np.clip(action, self._last_action - step, self._last_action + step)
+        else:
+            action = np.zeros(4)  # hover/land: stop at once (fail safe), no slew
+        self._last_action = action
+        return Command(action=action, source=source, reason=reason, frame_seq=frame_seq)

@@ -1,0 +1,105 @@
+"""`oavat operator`: the remote operator client.
+
+    oavat operator [--connect tcp/HOST:7447] [--secret S | $OAVAT_SECRET] status
+    oavat operator set-target IMAGE      (PNG/JPEG of the person or object to follow)
+    oavat operator arm | disarm | takeoff | land | estop
+    oavat operator watch                 (live one-line telemetry until Ctrl-C)
+
+Requests are signed with HMAC-SHA256 over the request (protocol.auth). Exit code 0 when the
+service accepted the request, 1 when it refused it, 2 when nobody answered.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Optional
+
+from protocol import Keys, MessageDecoder, OperatorReply, Telemetry, encode
+from protocol.auth import make_request
+from protocol.bus import BusConfig, add_bus_args, bus_from_args, open_session
+
+OPS = {"status": "status", "set-target": "set_target", "arm": "arm", "disarm": "disarm",
+       "takeoff": "takeoff", "land": "land", "estop": "estop"}
+
+
+def request(bus: BusConfig, vehicle: str, op: str, secret: str, payload: bytes = b"",
+            timeout_s: float = 40.0) -> Optional[OperatorReply]:
+    """Send one signed request and wait for the reply (blocks up to `timeout_s`)."""
+    keys = Keys(vehicle)
+    session = open_session(bus)
+    try:
+        req = make_request(op, secret, payload)
+        dec = MessageDecoder(OperatorReply)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:  # the route to the service may take a moment to appear
+            for reply in session.get(keys.operator(op), payload=encode(req), timeout=timeout_s):
+                if reply.ok is not None:
+                    return dec.decode(reply.ok.payload.to_bytes())
+                return OperatorReply(request_id=req.request_id, ok=False,
+                                     message=reply.err.payload.to_bytes().decode(errors="replace"))
+            time.sleep(0.2)
+        return None
+    finally:
+        session.close()
+
+
+def _watch(bus: BusConfig, vehicle: str) -> int:
+    session = open_session(bus)
+    dec = MessageDecoder(Telemetry)
+
+    def show(sample) -> None:
+        t = dec.decode(sample.payload.to_bytes())
+        if t is None:
+            return
+        cmd = t.command
+        print(f"\r{t.lifecycle:8} phase={t.phase:8} conf={t.confidence:4.2f} "
+              f"fps={t.frame_rate_hz:5.1f} cmd={cmd.source if cmd else '-':6} "
+              f"p99={t.latency_p99_ms:5.1f}ms bat={t.battery:3d} workers={t.workers}", end="", flush=True)
+
+    session.declare_subscriber(Keys(vehicle).telemetry, show)
+    try:
+        while True:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        print()
+        return 0
+    finally:
+        session.close()
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    parser = argparse.ArgumentParser(prog="oavat operator", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--vehicle", default="tello")
+    parser.add_argument("--secret", default=os.environ.get("OAVAT_SECRET", ""))
+    parser.add_argument("--timeout", type=float, default=40.0)
+    add_bus_args(parser)
+    parser.add_argument("op", choices=sorted(OPS) + ["watch"])
+    parser.add_argument("image", nargs="?", help="reference image for set-target")
+    args = parser.parse_args(argv)
+    if not args.connect and not args.listen:
+        args.connect = ["tcp/127.0.0.1:7447"]
+    bus = bus_from_args(args)
+    if args.op == "watch":
+        return _watch(bus, args.vehicle)
+    payload = b""
+    if args.op == "set-target":
+        if not args.image:
+            parser.error("set-target needs an IMAGE")
+        path = Path(args.image)
+        if not path.is_file():
+            print(f"oavat operator: no such image: {path}", file=sys.stderr)
+            return 2
+        payload = path.read_bytes()
+    if not args.secret:
+        print("oavat operator: no secret (use --secret or OAVAT_SECRET); the service will refuse", file=sys.stderr)
+    reply = request(bus, args.vehicle, OPS[args.op], args.secret, payload, args.timeout)
+    if reply is None:
+        print(f"oavat operator: no reply from vehicle {args.vehicle!r} within {args.timeout:.0f} s", file=sys.stderr)
+        return 2
+    print(json.dumps({"ok": reply.ok, "message": reply.message, "status": reply.status}))
+    return 0 if reply.ok else 1

@@ -1,0 +1,121 @@
+import numpy as np
+import pytest
+
+from algorithms.control.follow import FollowController
+from protocol import PlannedPath, TrackState
+from service.config import MergeConfig
+from service.merge import CommandMerger, extrapolate_box
+
+
+class StraightFollower:
+    """Minimal path tracker for the merge's logic tests: fixed forward speed for `steps` calls."""
+
+    def __init__(self, steps=3):
+        self.steps, self.left, self.resets, self.done = steps, 0, 0, False
+
+    def reset(self, waypoints):
+        self.left, self.resets, self.done = self.steps, self.resets + 1, False
+
+    def step(self, dt):
+        if self.left == 0:
+            self.done = True
+            return np.zeros(4)
+        self.left -= 1
+        return np.array([0.5, 0.0, 0.0, 0.0])
+
+
+def _state(seq, phase="track", box=(120.0, 60.0, 20.0, 48.0), kalman=None):
+    return TrackState(phase=phase, frame_width=160, frame_height=120, box=box, confidence=0.9,
+                      kalman=kalman, frame_seq=seq)
+
+
+def _merger(**kw):
+    return CommandMerger(MergeConfig(**kw), FollowController(), StraightFollower())
+
+
+def test_no_video_means_land_then_stale_video_means_hover():
+    m = _merger()
+    assert m.command(0.0).source == "land"
+    m.on_frame(1, 10.0)
+    m.on_track(_state(1))
+    assert m.command(10.01).source == "track"
+    assert m.command(10.0 + 0.31).source == "hover"
+    c = m.command(10.0 + 3.1)
+    assert c.source == "land" and np.all(c.action == 0)
+
+
+def test_stale_track_state_means_hover_even_with_fresh_video():
+    m = _merger(track_timeout_s=0.35)
+    m.on_frame(1, 0.0)
+    m.on_track(_state(1))
+    for seq in range(2, 20):
+        m.on_frame(seq, seq * 0.03)
+    c = m.command(19 * 0.03)
+    assert c.source == "hover" and "stale" in c.reason and np.all(c.action == 0)
+
+
+def test_tracking_turns_toward_target_and_is_slew_limited():
+    m = _merger()
+    t = 0.0
+    yaw = []
+    for seq in range(1, 30):
+        t += 1 / 35
+        m.on_frame(seq, t)
+        m.on_track(_state(seq))
+        c = m.command(t + 0.002)
+        yaw.append(c.action[3])
+    assert all(y > 0 for y in yaw[1:]), "target right of centre: turn right (+yaw)"
+    steps = np.diff([0.0] + yaw)
+    assert np.all(steps <= MergeConfig().slew_yaw / 35 + 1e-6)
+
+
+def test_extrapolation_uses_kalman_velocity():
+    st = _state(1, kalman=(100, 60, 20, 40, 50, 0, 0, 0))
+    assert extrapolate_box(st, 0.1)[0] == pytest.approx(105.0)
+    assert extrapolate_box(_state(1, box=(1, 2, 3, 4)), 0.5)[0] == 1
+    bad = _state(1, kalman=(100, 60, -20, 40, 0, 0, 0, 0))
+    assert extrapolate_box(bad, 0.1) is None
+
+
+def test_plan_phase_follows_fresh_plan_then_hovers_when_done():
+    m = _merger()
+    m.on_frame(1, 0.0)
+    m.on_track(_state(1, phase="plan", box=None, kalman=None))
+    assert m.command(0.01).reason == "waiting for plan"
+    m.on_plan(PlannedPath(plan_id=7, waypoints=[(1.0, 0.0), (2.0, 0.5)], frame_seq=1))
+    sources = [m.command(0.02 + 0.01 * i).source for i in range(5)]
+    assert sources[:3] == ["plan"] * 3 and sources[3:] == ["hover", "hover"]
+    assert m.follower.resets == 1
+
+
+def test_gave_up_plan_hovers_with_reason():
+    m = _merger()
+    m.on_frame(1, 0.0)
+    m.on_track(_state(1, phase="plan", box=None))
+    m.on_plan(PlannedPath(plan_id=3, status="gave_up", reason="gave up after 5 plans", frame_seq=1))
+    c = m.command(0.01)
+    assert c.source == "hover" and "gave up" in c.reason
+
+
+def test_out_of_order_results_are_ignored():
+    m = _merger()
+    m.on_frame(1, 0.0)
+    m.on_frame(2, 0.03)
+    m.on_track(_state(2))
+    m.on_track(_state(1, phase="detect"))
+    assert m.track.frame_seq == 2
+
+
+def test_non_finite_controller_output_is_refused():
+    class Broken:
+        def reset(self):
+            pass
+
+        def act(self, box, size, dt):
+            return np.array([np.nan, 0, 0, 0])
+
+    m = CommandMerger(MergeConfig(), Broken())
+    m.on_frame(1, 0.0)
+    m.on_track(_state(1))
+    c = m.command(0.01)
+    assert c.source == "hover" and np.all(c.action == 0)

@@ -1,0 +1,126 @@
+"""Diffusion-planner worker: `python -m workers.planner`.
+
+Entered when the tracking worker reports the PLAN phase: plans a recovery path from the frame of
+that state and the Kalman-predicted box (normalised), DDIM with few steps; re-plans every
+`replan_every` lost frames (receding horizon) up to `max_plans` per loss, then publishes a
+"gave_up" path (the service hovers and reports why). The moment the phase leaves PLAN it
+publishes "abandoned". Planning blocks only this process; the service keeps commanding from
+the latest path or hovers.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from collections import OrderedDict
+from pathlib import Path as FsPath
+from typing import Any, Optional
+
+import numpy as np
+
+from algorithms.planning.planner import DiffusionPlanner, StraightLinePlanner
+from protocol import FrameDecoder, Keys, MessageDecoder, PlannedPath, TrackState
+from workers.runtime import Input, Output, worker_main
+
+log = logging.getLogger(__name__)
+
+DEFAULT_CHECKPOINT = FsPath(__file__).resolve().parents[1] / "algorithms" / "planning" / "weights" / "planner.pt"
+
+
+def load_planner(checkpoint: str, steps: Optional[int] = None):
+    """The diffusion planner from `checkpoint` ("" = the shipped one); "straight" = baseline."""
+    if checkpoint == "straight":
+        return StraightLinePlanner()
+    path = FsPath(checkpoint) if checkpoint else DEFAULT_CHECKPOINT
+    return DiffusionPlanner.load(path, num_steps=steps)
+
+
+class PlannerLogic:
+    name = "planner"
+    trigger = "track"
+
+    def __init__(self, planner: Any, replan_every: int = 10, max_plans: int = 5, history: int = 32) -> None:
+        self.planner = planner
+        self.replan_every = replan_every
+        self.max_plans = max_plans
+        self.frames: OrderedDict[int, np.ndarray] = OrderedDict()
+        self.history = history
+        self._plan_id = 0
+        self._active_frame: Optional[int] = None
+        self._plans_this_loss = 0
+        self._gave_up = False
+        self._seq = 0
+        self._key = ""
+
+    def bind(self, keys: Keys) -> "PlannerLogic":
+        self._key = keys.plan_path
+        return self
+
+    def inputs(self, keys: Keys) -> dict[str, Input]:
+        return {"frame": Input(keys.frame, FrameDecoder()),
+                "track": Input(keys.track_state, MessageDecoder(TrackState))}
+
+    def on_event(self, name: str, msg: Any, now: float) -> list[Output]:
+        return []
+
+    def _msg(self, status: str, reason: str, frame_seq: int, now: float, waypoints=(), latency_ms=0.0) -> Output:
+        self._seq += 1
+        return (self._key, PlannedPath(plan_id=self._plan_id, waypoints=[(float(x), float(y)) for x, y in waypoints],
+                                       status=status, reason=reason, latency_ms=latency_ms, seq=self._seq,
+                                       stamp=now, frame_seq=frame_seq))
+
+    def step(self, trigger: Any, latest: dict[str, Any], now: float) -> list[Output]:
+        frame = latest.get("frame")
+        if frame is not None:
+            header, pixels = frame
+            self.frames[header.frame_seq] = pixels
+            while len(self.frames) > self.history:
+                self.frames.popitem(last=False)
+        st: TrackState = trigger
+        if st.phase != "plan":
+            if self._active_frame is not None or self._gave_up:
+                reason = "target re-acquired" if st.phase == "track" else f"phase {st.phase}"
+                self._active_frame, self._plans_this_loss, self._gave_up = None, 0, False
+                return [self._msg("abandoned", reason, st.frame_seq, now)]
+            return []
+        if self._gave_up:
+            return []
+        due = self._active_frame is None or st.frame_seq - self._active_frame >= self.replan_every
+        if not due:
+            return []
+        if self._plans_this_loss >= self.max_plans:
+            self._gave_up = True
+            return [self._msg("gave_up", f"gave up after {self.max_plans} plans", st.frame_seq, now)]
+        pixels = self.frames.get(st.frame_seq)
+        if pixels is None or st.box is None:
+            return []  # the frame has not arrived yet (or no prediction): try with the next state
+        h, w = pixels.shape[:2]
+        box_norm = np.array([st.box[0] / w, st.box[1] / h, st.box[2] / w, st.box[3] / h])
+        t0 = time.perf_counter()
+        path = self.planner.plan(pixels, box_norm, seed=self._plan_id)
+        latency = (time.perf_counter() - t0) * 1e3
+        self._plan_id += 1
+        self._plans_this_loss += 1
+        self._active_frame = st.frame_seq
+        return [self._msg("active", f"plan {self._plans_this_loss}/{self.max_plans}", st.frame_seq, now,
+                          path.waypoints, latency)]
+
+
+def _args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--checkpoint", default="", help="planner checkpoint ('' = shipped; 'straight' = baseline)")
+    p.add_argument("--ddim-steps", type=int, default=None)
+    p.add_argument("--replan-every", type=int, default=10)
+    p.add_argument("--max-plans", type=int, default=5)
+
+
+def _make(args: argparse.Namespace) -> PlannerLogic:
+    return PlannerLogic(load_planner(args.checkpoint, args.ddim_steps), args.replan_every,
+                        args.max_plans).bind(Keys(args.vehicle))
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    return worker_main(_make, _args, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
