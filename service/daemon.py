@@ -49,8 +49,7 @@ def worker_commands(cfg: ServiceConfig, segmenter: str) -> dict[str, list[str]]:
 
 
 def _video_pipeline(cfg: ServiceConfig, station_ref: list):
-    """Decoder thread fed by a UDP or file source, delivering into the station."""
-    from service.video.decoder import H264Decoder
+    """A UDP H.264 (own decoder thread) or file source delivering into the station."""
     from service.video.sources import FileSource, UdpH264Source
 
     def deliver(frame) -> None:
@@ -58,18 +57,9 @@ def _video_pipeline(cfg: ServiceConfig, station_ref: list):
 
     if cfg.source.kind == "file":
         src = FileSource(cfg.source.path, fps=cfg.source.fps, loop=True)
-        return (lambda: src.start(deliver)), src.stop
-    decoder = H264Decoder(on_frame=deliver)
-    src = UdpH264Source("0.0.0.0" if cfg.source.kind == "tello" else cfg.source.host, cfg.source.port)
-
-    def start() -> None:
-        decoder.start()
-        src.start(decoder.feed)
-
-    def stop() -> None:
-        src.stop()
-        decoder.stop()
-    return start, stop
+    else:  # the Tello sends to us: bind all interfaces; "udp" binds the configured address
+        src = UdpH264Source("0.0.0.0" if cfg.source.kind == "tello" else cfg.source.host, cfg.source.port)
+    return (lambda: src.start(deliver)), src.stop
 
 
 def assemble(cfg: ServiceConfig, supervise: bool = True) -> Assembly:
