@@ -31,8 +31,8 @@ def rc_to_action(rc: tuple[int, int, int, int], cfg: RcConfig) -> np.ndarray:
                      yaw * cfg.full_scale_yaw]) / 100.0
 
 
-def reference_cutout(world) -> bytes:
-    """PNG bytes of the world's target reference image with alpha = target mask.
+def reference_with_mask(world) -> tuple[np.ndarray, np.ndarray]:
+    """The world's target reference image (RGB (H, W, 3) uint8) and the target's mask (H, W) bool.
 
     The reference is rendered on the renderer's plain backdrop; pixels that differ from the
     backdrop colour (read at the image corners) are the target.
@@ -41,6 +41,14 @@ def reference_cutout(world) -> bytes:
     corners = np.stack([rgb[0, 0], rgb[0, -1], rgb[-1, 0], rgb[-1, -1]]).astype(np.int16)
     backdrop = np.median(corners, axis=0)
     mask = np.abs(rgb.astype(np.int16) - backdrop).sum(axis=2) > 12
+    if not mask.any():
+        raise ValueError("the reference image shows no target (all backdrop)")
+    return rgb, mask
+
+
+def reference_cutout(world) -> bytes:
+    """PNG bytes of the world's reference image with alpha = target mask (what an operator sends)."""
+    rgb, mask = reference_with_mask(world)
     bgra = np.dstack([cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), (mask * 255).astype(np.uint8)])
     ok, png = cv2.imencode(".png", bgra)
     if not ok:

@@ -1,0 +1,225 @@
+"""`oavat bench track`: closed-loop tracking benchmark in the simulator (lock-step, seeded).
+
+    oavat bench track --tracker oracle,idle,fan,oavat-pid --maps simple_room,complex_room --episodes 10
+    oavat bench track --list-maps | --list-trackers
+
+Every (tracker, map, episode) runs in its own process from a pool (`--jobs`), lock-step: one
+simulator step per tracker step, every step counted (re-detection and planning included), no
+wall-clock dependence, so a seed gives the same episode for every tracker. Episode i of a map
+uses seed `--seed + i`. Writes `results.md`, `results.csv`, top-down trajectory plots (target and
+drone, target-invisible steps marked) and per-episode rewards to `--out`. `--json` prints, last,
+`{"results": {TRACKER: {MAP: {"AR", "EL", "SR"}, ..., "overall": {...}}}, "steps_per_s": ...}`.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import multiprocessing as mp
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from bench.trackers import TRACKERS, Unavailable, make_tracker
+
+
+@dataclass
+class EpisodeResult:
+    tracker: str
+    map_name: str
+    episode: int
+    seed: int
+    reward_sum: float
+    length: int
+    success: bool
+    collisions: int
+    seconds: float
+    drone: list = field(default_factory=list)
+    target: list = field(default_factory=list)
+    visible: list = field(default_factory=list)
+    rewards: list = field(default_factory=list)
+
+
+def run_episode(tracker: str, map_name: str, episode: int, seed: int, max_steps: int) -> EpisodeResult:
+    """One lock-step episode (blocking; ~5-20 s on one core)."""
+    from sim import TrackingWorld, WorldConfig
+
+    policy = make_tracker(tracker)
+    t0 = time.perf_counter()
+    with TrackingWorld(WorldConfig(map_name=map_name, seed=seed, max_steps=max_steps)) as world:
+        obs, info = world.reset(seed)
+        policy.reset(world, obs, info)
+        res = EpisodeResult(tracker, map_name, episode, seed, 0.0, 0, False, 0, 0.0)
+        while True:
+            action = policy.act(obs, info)
+            obs, reward, terminated, truncated, info = world.step(action)
+            st = world.state
+            res.drone.append((round(st.drone.x, 3), round(st.drone.y, 3)))
+            res.target.append((round(st.target[0], 3), round(st.target[1], 3)))
+            res.visible.append(bool(info["visible"]))
+            res.rewards.append(float(reward))
+            if terminated or truncated:
+                break
+        stats = world.episode_stats
+    res.reward_sum, res.length, res.success = stats.reward_sum, stats.length, stats.success
+    res.collisions, res.seconds = stats.collisions, time.perf_counter() - t0
+    return res
+
+
+def _task(args: tuple) -> EpisodeResult:
+    return run_episode(*args)
+
+
+def _aggregate(results: list[EpisodeResult]) -> dict:
+    n = len(results)
+    if n == 0:
+        return {"AR": math.nan, "EL": math.nan, "SR": math.nan, "episodes": 0}
+    return {"AR": sum(r.reward_sum for r in results) / n, "EL": sum(r.length for r in results) / n,
+            "SR": sum(r.success for r in results) / n, "episodes": n,
+            "collisions": sum(r.collisions for r in results) / n}
+
+
+def _plots(results: list[EpisodeResult], out: Path) -> list[Path]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sim.maps import get_map
+
+    written = []
+    trackers = sorted({r.tracker for r in results}, key=list(TRACKERS).index)
+    maps = sorted({r.map_name for r in results})
+    fig, axes = plt.subplots(len(maps), len(trackers), figsize=(3.2 * len(trackers), 3.2 * len(maps)),
+                             squeeze=False)
+    for i, m in enumerate(maps):
+        spec = get_map(m)
+        for j, t in enumerate(trackers):
+            ax = axes[i][j]
+            for ob in spec.all_obstacles():
+                ax.add_patch(plt.Rectangle((ob.cx - ob.hx, ob.cy - ob.hy), 2 * ob.hx, 2 * ob.hy,
+                                           color="0.75", zorder=0))
+            ep = next((r for r in results if r.tracker == t and r.map_name == m and r.episode == 0), None)
+            if ep is None or not ep.drone:
+                continue
+            d, g, vis = np.asarray(ep.drone), np.asarray(ep.target), np.asarray(ep.visible)
+            ax.plot(g[:, 0], g[:, 1], color="tab:red", lw=1, label="target")
+            ax.plot(d[:, 0], d[:, 1], color="tab:blue", lw=1, label="drone")
+            ax.scatter(g[~vis, 0], g[~vis, 1], s=3, color="black", label="not visible", zorder=3)
+            ax.set_title(f"{t} / {m}\nR={ep.reward_sum:.0f} L={ep.length}", fontsize=8)
+            ax.set_aspect("equal")
+            ax.tick_params(labelsize=6)
+    axes[0][0].legend(fontsize=6, loc="best")
+    fig.tight_layout()
+    p = out / "trajectories.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    written.append(p)
+    fig, ax = plt.subplots(figsize=(max(6, 0.5 * len(results)), 3.5))
+    labels = [f"{r.tracker}\n{r.map_name}#{r.episode}" for r in results]
+    ax.bar(range(len(results)), [r.reward_sum for r in results],
+           color=["tab:green" if r.success else "tab:gray" for r in results])
+    ax.set_xticks(range(len(results)), labels, rotation=90, fontsize=5)
+    ax.set_ylabel("episode reward (AR)")
+    ax.set_title("per-episode reward (green: success)")
+    fig.tight_layout()
+    p = out / "episode_rewards.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    written.append(p)
+    return written
+
+
+def _write_tables(table: dict, results: list[EpisodeResult], out: Path) -> None:
+    maps = sorted({r.map_name for r in results})
+    lines = ["| tracker | " + " | ".join(f"{m} AR / EL / SR" for m in maps) + " | overall AR / EL / SR |",
+             "|---" * (len(maps) + 2) + "|"]
+    for t, per_map in table.items():
+        cells = [f"{per_map[m]['AR']:.1f} / {per_map[m]['EL']:.0f} / {per_map[m]['SR']:.2f}" for m in maps]
+        o = per_map["overall"]
+        lines.append(f"| {t} | " + " | ".join(cells) + f" | {o['AR']:.1f} / {o['EL']:.0f} / {o['SR']:.2f} |")
+    (out / "results.md").write_text("\n".join(lines) + "\n")
+    with (out / "results.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["tracker", "map", "episode", "seed", "AR", "EL", "success", "collisions", "seconds"])
+        for r in results:
+            w.writerow([r.tracker, r.map_name, r.episode, r.seed, f"{r.reward_sum:.3f}", r.length,
+                        int(r.success), r.collisions, f"{r.seconds:.2f}"])
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    from sim.maps import MAP_NAMES
+
+    p = argparse.ArgumentParser(prog="oavat bench track", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--tracker", default="oracle,idle")
+    p.add_argument("--maps", default="simple_room")
+    p.add_argument("--episodes", type=int, default=5)
+    p.add_argument("--max-steps", type=int, default=500)
+    p.add_argument("--seed", type=int, default=1000)
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    p.add_argument("--out", type=Path, default=Path("runs/bench-track"))
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--list-maps", action="store_true")
+    p.add_argument("--list-trackers", action="store_true")
+    args = p.parse_args(argv)
+    if args.list_maps:
+        print("\n".join(MAP_NAMES))
+        return 0
+    if args.list_trackers:
+        print("\n".join(TRACKERS))
+        return 0
+    trackers = [t for t in args.tracker.split(",") if t]
+    maps = [m for m in args.maps.split(",") if m]
+    for t in trackers:
+        if t not in TRACKERS:
+            p.error(f"unknown tracker {t!r}; known: {', '.join(TRACKERS)}")
+    for m in maps:
+        if m not in MAP_NAMES:
+            p.error(f"unknown map {m!r}; known: {', '.join(MAP_NAMES)}")
+    if args.episodes < 1 or args.max_steps < 1 or args.jobs < 1:
+        p.error("--episodes, --max-steps and --jobs must be >= 1")
+    for t in trackers:  # refuse before running anything
+        try:
+            make_tracker(t)
+        except Unavailable as exc:
+            print(f"oavat bench track: tracker {t!r} is not available: {exc}", file=sys.stderr)
+            return 2
+    tasks = [(t, m, i, args.seed + i, args.max_steps) for t in trackers for m in maps for i in range(args.episodes)]
+    print(f"running {len(tasks)} episodes ({len(trackers)} trackers x {len(maps)} maps x {args.episodes}) "
+          f"on {args.jobs} processes", flush=True)
+    t0 = time.perf_counter()
+    results: list[EpisodeResult] = []
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(args.jobs) as pool:
+        for k, r in enumerate(pool.imap_unordered(_task, tasks), 1):
+            results.append(r)
+            print(f"[{k}/{len(tasks)}] {r.tracker:<16} {r.map_name:<20} ep {r.episode}: "
+                  f"AR {r.reward_sum:7.1f}  EL {r.length:3d}  {'success' if r.success else 'fail':7} "
+                  f"({r.length / r.seconds:.0f} steps/s)", flush=True)
+    wall = time.perf_counter() - t0
+    results.sort(key=lambda r: (list(TRACKERS).index(r.tracker), r.map_name, r.episode))
+    table: dict = {}
+    for t in trackers:
+        per = {m: _aggregate([r for r in results if r.tracker == t and r.map_name == m]) for m in maps}
+        per["overall"] = _aggregate([r for r in results if r.tracker == t])
+        table[t] = per
+    args.out.mkdir(parents=True, exist_ok=True)
+    _write_tables(table, results, args.out)
+    plots = _plots(results, args.out)
+    steps = sum(r.length for r in results)
+    busy = sum(r.seconds for r in results)
+    print((args.out / "results.md").read_text())
+    print(f"{steps} steps in {wall:.1f} s wall ({steps / busy:.0f} steps/s per process, "
+          f"{steps / wall:.0f} steps/s overall); wrote {args.out}/results.md, results.csv, "
+          + ", ".join(p.name for p in plots))
+    if args.json:
+        print(json.dumps({"results": table, "steps_per_s": steps / busy if busy else 0.0,
+                          "steps_per_s_wall": steps / wall if wall else 0.0, "jobs": args.jobs,
+                          "max_steps": args.max_steps, "seed": args.seed}))
+    return 0

@@ -1,0 +1,142 @@
+"""Named tracker configurations for `oavat bench track`, so every issue and note means the same.
+
+    oracle           steers on ground truth (shows the metric is attainable; not a tracker)
+    idle             does nothing (shows the metric is not trivial)
+    fan              category-level detection + PID, Follow-Anything style (no instance identity)
+    oavat            the full pipeline: augmented prototype, gated EMA, confidence-aware Kalman,
+                     diffusion planner when lost
+    oavat-no-aug     prototype from the reference alone (no flips)
+    oavat-no-ema     no online prototype enhancement
+    oavat-avg-ema    running-average enhancement instead of EMA
+    oavat-no-kf      no Kalman filter
+    oavat-linear-kf  standard linear Kalman filter (constant R)
+    oavat-pid        no planner: PID only (hover and yaw toward the predicted box when lost)
+    oavat-nobox      planner trained without the box condition
+
+A configuration whose parts do not exist yet (e.g. no planner checkpoint) is refused with
+`Unavailable`, never approximated. Each tracker is a policy: `reset(world, obs, info)`, then
+`act(obs, info) -> action (4,)`. Only `oracle` reads the ground truth in `info`.
+"""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any, Callable, Optional, Protocol
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+PLANNER_WEIGHTS = REPO / "algorithms" / "planning" / "weights"
+
+
+class Unavailable(RuntimeError):
+    """The configuration cannot run here yet; the message says what is missing."""
+
+
+class TrackerPolicy(Protocol):
+    def reset(self, world: Any, obs: Any, info: dict) -> None: ...
+
+    def act(self, obs: Any, info: dict) -> np.ndarray: ...
+
+
+class _Oracle:
+    def __init__(self) -> None:
+        from sim import OraclePolicy
+        self.policy = OraclePolicy()
+
+    def reset(self, world, obs, info) -> None:
+        pass
+
+    def act(self, obs, info) -> np.ndarray:
+        return self.policy.act(obs, info)
+
+
+class _Idle:
+    def reset(self, world, obs, info) -> None:
+        pass
+
+    def act(self, obs, info) -> np.ndarray:
+        return np.zeros(4)
+
+
+class _Fan:
+    def reset(self, world, obs, info) -> None:
+        from algorithms.perception.segmenter import LabelImageSegmenter
+        from algorithms.pipeline import FanPipeline
+        self.pipe = FanPipeline(LabelImageSegmenter())
+
+    def act(self, obs, info) -> np.ndarray:
+        return self.pipe.step(obs.rgb, obs.stamp, aux=obs.labels).action
+
+
+def planner_checkpoint(variant: str) -> Path:
+    """Shipped checkpoint of a planner variant ("full" or "nobox"); Unavailable if absent."""
+    path = PLANNER_WEIGHTS / ("planner.pt" if variant == "full" else f"planner-{variant}.pt")
+    if not path.is_file():
+        raise Unavailable(f"planner checkpoint {path.relative_to(REPO)} is not shipped yet "
+                          f"(train it with `oavat planner train`, see README)")
+    return path
+
+
+class _OAVAT:
+    """The pipeline with ablation switches; `planner` is None (PID only) or a checkpoint variant."""
+
+    def __init__(self, augment: bool = True, ema: str = "ema", kalman: str = "confidence",
+                 planner: Optional[str] = "full") -> None:
+        self.augment, self.ema, self.kalman, self.planner_variant = augment, ema, kalman, planner
+        self._planner_factory: Optional[Callable[[], Any]] = None
+        if planner is not None:
+            ckpt = planner_checkpoint(planner)
+            from algorithms.planning.recovery import RecoveryController
+            self._planner_factory = lambda: RecoveryController.from_checkpoint(ckpt)
+
+    def reset(self, world, obs, info) -> None:
+        from algorithms.perception.descriptor import HSVStripeDescriptor
+        from algorithms.perception.ema import EMAConfig
+        from algorithms.perception.prototype import build_prototype
+        from algorithms.perception.segmenter import LabelImageSegmenter
+        from algorithms.pipeline import OAVATPipeline, PipelineConfig
+        from algorithms.tracking.kalman import KalmanConfig
+        from algorithms.types import Candidate, box_from_mask
+        from service.sim_drone import reference_with_mask
+
+        rgb, mask = reference_with_mask(world)
+
+        class _Given:
+            def segment(self, image, aux=None):
+                return [Candidate(box_from_mask(mask), mask)]
+
+        desc = HSVStripeDescriptor()
+        proto = build_prototype(rgb, _Given(), desc, augment=self.augment)
+        base = PipelineConfig()
+        cfg = dataclasses.replace(base, augment=self.augment,
+                                  ema=dataclasses.replace(base.ema, mode=self.ema),
+                                  kalman=dataclasses.replace(base.kalman, mode=self.kalman))
+        hook = self._planner_factory() if self._planner_factory else None
+        self.pipe = OAVATPipeline(cfg, proto, LabelImageSegmenter(), desc, planner=hook)
+        self._dt = world.config.dt
+
+    def act(self, obs, info) -> np.ndarray:
+        return self.pipe.step(obs.rgb, obs.stamp, aux=obs.labels).action
+
+
+TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
+    "oracle": ("steers on ground truth", _Oracle),
+    "idle": ("does nothing", _Idle),
+    "fan": ("category-level detection + PID (Follow-Anything style)", _Fan),
+    "oavat": ("full OA-VAT pipeline", lambda: _OAVAT()),
+    "oavat-no-aug": ("prototype without flip augmentation", lambda: _OAVAT(augment=False)),
+    "oavat-no-ema": ("no online prototype enhancement", lambda: _OAVAT(ema="none")),
+    "oavat-avg-ema": ("running-average enhancement", lambda: _OAVAT(ema="average")),
+    "oavat-no-kf": ("no Kalman filter", lambda: _OAVAT(kalman="none")),
+    "oavat-linear-kf": ("linear Kalman filter", lambda: _OAVAT(kalman="linear")),
+    "oavat-pid": ("no planner (PID only)", lambda: _OAVAT(planner=None)),
+    "oavat-nobox": ("planner without the box condition", lambda: _OAVAT(planner="nobox")),
+}
+
+
+def make_tracker(name: str) -> TrackerPolicy:
+    """Build a named tracker; ValueError if unknown, Unavailable if its parts are missing."""
+    if name not in TRACKERS:
+        raise ValueError(f"unknown tracker {name!r}; known: {', '.join(TRACKERS)}")
+    return TRACKERS[name][1]()
