@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import socket
+import time
 from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
@@ -67,9 +68,25 @@ class BusConfig:
         return args
 
 
-def open_session(config: BusConfig) -> zenoh.Session:
-    """Open a Zenoh session (blocks until the runtime is up, ~10-100 ms)."""
-    return zenoh.open(config.to_zenoh())
+class BusUnavailable(ConnectionError):
+    """No Zenoh router/peer could be reached at the configured endpoints."""
+
+
+def open_session(config: BusConfig, retry_s: float = 0.0) -> zenoh.Session:
+    """Open a Zenoh session (blocks until the runtime is up, ~10-100 ms).
+
+    A client whose router is not up yet retries for `retry_s` seconds, then raises
+    BusUnavailable naming the endpoints.
+    """
+    deadline = time.monotonic() + retry_s
+    while True:
+        try:
+            return zenoh.open(config.to_zenoh())
+        except zenoh.ZError as exc:
+            if time.monotonic() >= deadline:
+                raise BusUnavailable(f"cannot open a zenoh {config.mode} session "
+                                     f"(connect {list(config.connect)}, listen {list(config.listen)}): {exc}") from exc
+            time.sleep(0.2)
 
 
 def free_tcp_port(host: str = "127.0.0.1") -> int:
@@ -85,6 +102,8 @@ def add_bus_args(parser) -> None:  # argparse.ArgumentParser; untyped to keep pr
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT")
     parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT")
     parser.add_argument("--zenoh-config", default=None, metavar="FILE")
+    parser.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
+                        help="keep trying to reach the router for this long (s)")
     parser.add_argument("--cfg", action="append", default=[], metavar="KEY:VALUE",
                         help="zenoh config override, e.g. --cfg 'transport/shared_memory/enabled:false'")
 

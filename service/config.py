@@ -29,16 +29,18 @@ class SourceConfig:
     "udp" (raw H.264 datagrams on host:port), "file" (a video file)."""
 
     kind: str = "sim"
-    host: str = "192.168.10.1"  # Tello's address; the emulator uses 127.0.0.1
-    port: int = 11111
+    host: str = "192.168.10.1"  # Tello's address (the emulator: 127.0.0.1); "udp": address to bind
+    port: int = 11111  # local video port the drone streams to
     path: str = ""
     fps: float = 30.0
     sim_map: str = "complex_room"
     sim_seed: int = 0
     sim_width: int = 160
     sim_height: int = 120
-    tello_command_port: int = 8889
+    tello_command_port: int = 8889  # the drone's command port (`oavat sim-tello` uses 8899)
+    tello_local_port: int = 8889  # djitellopy's own command socket
     tello_state_port: int = 8890
+    video_bind: str = "0.0.0.0"  # where to receive the Tello's video
 
     def __post_init__(self) -> None:
         if self.kind not in ("sim", "tello", "udp", "file"):

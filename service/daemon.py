@@ -57,8 +57,8 @@ def _video_pipeline(cfg: ServiceConfig, station_ref: list):
 
     if cfg.source.kind == "file":
         src = FileSource(cfg.source.path, fps=cfg.source.fps, loop=True)
-    else:  # the Tello sends to us: bind all interfaces; "udp" binds the configured address
-        src = UdpH264Source("0.0.0.0" if cfg.source.kind == "tello" else cfg.source.host, cfg.source.port)
+    else:
+        src = UdpH264Source(cfg.source.host, cfg.source.port)
     return (lambda: src.start(deliver)), src.stop
 
 
@@ -82,19 +82,18 @@ def assemble(cfg: ServiceConfig, supervise: bool = True) -> Assembly:
         vehicle = sim_drone
         start = lambda: sim_drone.start(station_ref[0].submit_frame)  # noqa: E731
         stop = sim_drone.stop
-    else:
-        if cfg.source.kind == "tello":
-            vehicle = TelloVehicle(cfg.rc, cfg.source.host, cfg.source.tello_command_port,
-                                   cfg.source.tello_state_port, cfg.source.port)
-        else:
-            vehicle = RecordingVehicle(cfg.rc)
-        start, stop = _video_pipeline(cfg, station_ref)
-        if cfg.source.kind == "tello":
-            base_start = start
+    elif cfg.source.kind == "tello":
+        from service.video.sources import TelloSource
 
-            def start() -> None:  # connect (blocks ~1 s) before listening for video
-                vehicle.connect(start_video=True)
-                base_start()
+        src = TelloSource(cfg.source.host, drone_port=cfg.source.tello_command_port,
+                          local_control_port=cfg.source.tello_local_port, state_port=cfg.source.tello_state_port,
+                          video_port=cfg.source.port, video_host=cfg.source.video_bind)
+        vehicle = TelloVehicle(cfg.rc, src)
+        start = lambda: src.start(lambda f: station_ref[0].submit_frame(f.rgb, f.t_arrival))  # noqa: E731
+        stop = src.stop
+    else:
+        vehicle = RecordingVehicle(cfg.rc)
+        start, stop = _video_pipeline(cfg, station_ref)
     station = GroundStation(cfg, vehicle, controller, follower, supervisor)
     station_ref[0] = station
     return Assembly(station, start, stop, sim_drone)

@@ -20,17 +20,17 @@ from typing import Optional
 
 from protocol import Keys, MessageDecoder, OperatorReply, Telemetry, encode
 from protocol.auth import make_request
-from protocol.bus import BusConfig, add_bus_args, bus_from_args, open_session
+from protocol.bus import BusConfig, BusUnavailable, add_bus_args, bus_from_args, open_session
 
 OPS = {"status": "status", "set-target": "set_target", "arm": "arm", "disarm": "disarm",
        "takeoff": "takeoff", "land": "land", "estop": "estop"}
 
 
 def request(bus: BusConfig, vehicle: str, op: str, secret: str, payload: bytes = b"",
-            timeout_s: float = 40.0) -> Optional[OperatorReply]:
+            timeout_s: float = 40.0, connect_timeout: float = 10.0) -> Optional[OperatorReply]:
     """Send one signed request and wait for the reply (blocks up to `timeout_s`)."""
     keys = Keys(vehicle)
-    session = open_session(bus)
+    session = open_session(bus, retry_s=connect_timeout)
     try:
         req = make_request(op, secret, payload)
         dec = MessageDecoder(OperatorReply)
@@ -47,8 +47,8 @@ def request(bus: BusConfig, vehicle: str, op: str, secret: str, payload: bytes =
         session.close()
 
 
-def _watch(bus: BusConfig, vehicle: str) -> int:
-    session = open_session(bus)
+def _watch(bus: BusConfig, vehicle: str, connect_timeout: float) -> int:
+    session = open_session(bus, retry_s=connect_timeout)
     dec = MessageDecoder(Telemetry)
 
     def show(sample) -> None:
@@ -85,7 +85,7 @@ def main(argv: Optional[list[str]] = None) -> int:
         args.connect = ["tcp/127.0.0.1:7447"]
     bus = bus_from_args(args)
     if args.op == "watch":
-        return _watch(bus, args.vehicle)
+        return _watch(bus, args.vehicle, args.connect_timeout)
     payload = b""
     if args.op == "set-target":
         if not args.image:
@@ -97,7 +97,11 @@ def main(argv: Optional[list[str]] = None) -> int:
         payload = path.read_bytes()
     if not args.secret:
         print("oavat operator: no secret (use --secret or OAVAT_SECRET); the service will refuse", file=sys.stderr)
-    reply = request(bus, args.vehicle, OPS[args.op], args.secret, payload, args.timeout)
+    try:
+        reply = request(bus, args.vehicle, OPS[args.op], args.secret, payload, args.timeout, args.connect_timeout)
+    except BusUnavailable as exc:
+        print(f"oavat operator: {exc}", file=sys.stderr)
+        return 2
     if reply is None:
         print(f"oavat operator: no reply from vehicle {args.vehicle!r} within {args.timeout:.0f} s", file=sys.stderr)
         return 2

@@ -14,7 +14,7 @@ from typing import Optional
 import msgspec
 
 from protocol import Keys, MessageDecoder, Telemetry
-from protocol.bus import add_bus_args, bus_from_args, open_session
+from protocol.bus import BusUnavailable, add_bus_args, bus_from_args, open_session
 
 
 def main(argv: Optional[list[str]] = None) -> int:
@@ -28,7 +28,11 @@ def main(argv: Optional[list[str]] = None) -> int:
     args = parser.parse_args(argv)
     if not args.connect and not args.listen:
         args.connect = ["tcp/127.0.0.1:7447"]
-    session = open_session(bus_from_args(args))
+    try:
+        session = open_session(bus_from_args(args), retry_s=args.connect_timeout)
+    except BusUnavailable as exc:
+        print(f"oavat telemetry: {exc}", file=sys.stderr)
+        return 2
     dec = MessageDecoder(Telemetry)
     out = open(args.record, "a", encoding="utf-8") if args.record else sys.stdout
     received = 0

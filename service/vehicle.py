@@ -64,27 +64,23 @@ class RecordingVehicle:
 
 
 class TelloVehicle:
-    """A DJI Tello through djitellopy (real or our emulator: `host`, ports as configured).
+    """A DJI Tello (or our `sim.tello` emulator) through `service.video.sources.TelloSource`:
+    djitellopy for commands and state, our own low-latency H.264 path for video.
 
     `send_velocity` is one UDP datagram (`rc a b c d`); djitellopy expects no reply to it.
+    Take-off and landing block until the drone answers (seconds).
     """
 
-    def __init__(self, rc: RcConfig, host: str = "192.168.10.1", command_port: int = 8889,
-                 state_port: int = 8890, video_port: int = 11111) -> None:
-        from djitellopy import Tello
-
-        Tello.CONTROL_UDP_PORT = command_port
-        Tello.STATE_UDP_PORT = state_port
-        Tello.VS_UDP_PORT = video_port
+    def __init__(self, rc: RcConfig, source) -> None:  # source: TelloSource
         self.rc_cfg = rc
-        self.tello = Tello(host=host)
+        self.source = source
         self.flying = False
 
-    def connect(self, start_video: bool = True) -> None:
-        """Blocks up to a few seconds (command handshake)."""
-        self.tello.connect()
-        if start_video:
-            self.tello.streamon()
+    @property
+    def tello(self):
+        if self.source.tello is None:
+            raise RuntimeError("Tello not connected yet")
+        return self.source.tello
 
     def send_velocity(self, action: np.ndarray) -> tuple[int, int, int, int]:
         rc = to_rc(action, self.rc_cfg)
@@ -110,12 +106,8 @@ class TelloVehicle:
     def battery(self) -> int:
         try:
             return int(self.tello.get_battery())
-        except Exception:  # state not received yet
+        except Exception:  # not connected, or no state packet yet
             return -1
 
     def close(self) -> None:
-        try:
-            self.tello.streamoff()
-        except Exception as exc:
-            log.debug("streamoff on close failed: %s", exc)
-        self.tello.end()
+        pass  # the source's stop() ends the djitellopy session (lands if flying)

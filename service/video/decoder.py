@@ -69,7 +69,8 @@ class DecodedFrame:
     """One decoded picture.
 
     rgb: (H, W, 3) uint8 RGB. seq: access-unit number in the stream (counts
-    every AU seen, so a gap means frames were dropped). t_arrival: monotonic
+    every AU seen, so a gap means frames were dropped; in decode order, which is
+    display order except for B-frame streams). t_arrival: monotonic
     time (s) the last chunk of this AU was fed. t_decoded: monotonic time (s)
     the RGB image was ready. key: the frame is a key frame.
     """

@@ -117,17 +117,18 @@ def packetize(au: bytes, mtu: int = TELLO_MTU) -> list[bytes]:
 
     A Tello sends each frame as `mtu`-byte datagrams followed by a shorter last
     one; receivers (DJI's own sample code, our `H264Decoder(mtu=...)`) take a
-    short datagram as "end of frame". So that this holds for every AU, an AU
-    whose length is an exact multiple of `mtu` ends with a (mtu - 1)-byte
-    datagram and a 1-byte one.
+    short datagram as "end of frame". An AU whose length is an exact multiple of
+    `mtu` would end on a full datagram, so it gets one more datagram holding a
+    single zero byte (H.264 `trailing_zero_8bits`, ignored by every decoder).
+    (Splitting the last full datagram instead would make its first half look like
+    the end of the frame and cut the picture.)
 
     Args:
         au: Annex-B access unit (bytes).
         mtu: datagram payload size (bytes, >= 2).
 
     Returns:
-        Payloads in order; every one but the last has length `mtu`... except in
-        the exact-multiple case described above.
+        Payloads in order; every one but the last has length `mtu`, the last is shorter.
     """
     if mtu < 2:
         raise ValueError(f"mtu must be >= 2, got {mtu!r}")
@@ -135,6 +136,5 @@ def packetize(au: bytes, mtu: int = TELLO_MTU) -> list[bytes]:
         return []
     parts = [au[i : i + mtu] for i in range(0, len(au), mtu)]
     if len(parts[-1]) == mtu:
-        last = parts.pop()
-        parts += [last[:-1], last[-1:]]
+        parts.append(b"\x00")
     return parts

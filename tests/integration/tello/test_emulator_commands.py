@@ -1,0 +1,69 @@
+"""Emulator command handling and kinematics (no client; `handle()` and `Drone` directly)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim.tello.drone import Drone, DroneState
+from sim.tello.emulator import EmulatorConfig, TelloEmulator
+from sim.tello.scene import PanoramaCamera
+
+
+@pytest.fixture()
+def emu():
+    e = TelloEmulator(EmulatorConfig(port=0, width=160, height=120))  # not started: no sockets used
+    yield e
+    e.stop()
+
+
+def test_queries_and_replies(emu):
+    h = emu.handle
+    assert h("command") == "ok"
+    assert h("battery?") == "87" and h("sdk?") == "20" and h("speed?") == "100"
+    assert h("tof?").endswith("mm") and int(h("height?")) == 0
+    assert h("rc 10 10 10 10") is None and emu.state.rc == (0, 0, 0, 0)  # no reply; ignored on the ground
+    assert h("emergency") is None
+    assert h("forward 50") == "error Not flying"
+    assert h("bogus") == "unknown command: bogus"
+    assert h("rc x") == "error" and h("") == "error"
+    assert h("takeoff") == "ok" and emu.state.flying and emu.state.z == pytest.approx(0.8)
+    assert h("forward 50") == "ok" and emu.state.x == pytest.approx(0.5)
+    assert h("cw 90") == "ok" and emu.state.tello_yaw_deg() == 90
+    assert h("port 9000 9001") == "ok" and (emu._state_port, emu._video_port) == (9000, 9001)
+    assert h("land") == "ok" and not emu.state.flying
+
+
+def test_rc_kinematics_and_state_line():
+    d = Drone()
+    d.takeoff()
+    d.rc(0, 100, 0, 0)  # full forward, heading +x
+    for _ in range(200):
+        d.step(0.01)
+    s = d.state
+    assert s.x == pytest.approx(2.0 - 0.15, abs=0.1) and abs(s.y) < 1e-6  # 2 s at 1 m/s minus lag
+    d.rc(50, 0, 0, 100)  # right + clockwise
+    for _ in range(100):
+        d.step(0.01)
+    assert d.state.tello_yaw_deg() > 60 and d.state.yaw < 0  # clockwise = negative math yaw
+    line = d.state.tello_state_line()
+    fields = dict(kv.split(":") for kv in line.strip().rstrip(";").split(";"))
+    assert line.endswith(";\r\n")
+    assert set(fields) >= {"pitch", "roll", "yaw", "vgx", "vgy", "vgz", "templ", "temph", "tof", "h",
+                           "bat", "baro", "time", "agx", "agy", "agz"}
+    assert int(fields["h"]) == 80 and int(fields["time"]) in (2, 3)  # whole seconds flown
+    d.land()
+    assert d.state.z == 0 and d.state.rc == (0, 0, 0, 0)
+
+
+def test_default_camera_follows_pose():
+    cam = PanoramaCamera(160, 120)
+    a = cam(DroneState(z=0.8, flying=True))
+    b = cam(DroneState(z=0.8, yaw=math.radians(-30), flying=True))
+    c = cam(DroneState(z=2.0, flying=True))
+    assert a.shape == (120, 160, 3) and a.dtype == np.uint8
+    assert np.abs(a.astype(int) - b).mean() > 5 and np.abs(a.astype(int) - c).mean() > 5
+    with pytest.raises(ValueError, match="port"):
+        EmulatorConfig(port=70000)
