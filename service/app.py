@@ -20,6 +20,7 @@ import logging
 import signal
 import time
 from collections import deque
+from pathlib import Path
 from typing import Any, Callable, Optional
 
 import cv2
@@ -74,7 +75,8 @@ class GroundStation:
         self._tasks: set[asyncio.Task] = set()
         self._entities: list[Any] = []
         self._verifier = RequestVerifier(cfg.operator.secret, cfg.operator.max_clock_skew_s)
-        self._target_image: Optional[bytes] = None
+        self._target_image: Optional[bytes] = (
+            Path(cfg.reference_image).read_bytes() if cfg.reference_image else None)
         self._landing = False
         self._seq = 0
         self._cmd_seq = 0
@@ -87,7 +89,7 @@ class GroundStation:
         self.latencies_ms: deque[float] = deque(maxlen=20000)
         self.frame_times: deque[float] = deque(maxlen=256)
         self.command_times: deque[float] = deque(maxlen=256)
-        self.worker_health: dict[str, Health] = {}
+        self.worker_health: dict[str, tuple[Health, float]] = {}  # name -> (last report, arrival)
         self.on_command: Optional[Callable[[VelocityCommand, np.ndarray], None]] = None
         self._decoders = {
             "track": MessageDecoder(TrackState), "plan": MessageDecoder(PlannedPath),
@@ -276,7 +278,7 @@ class GroundStation:
         return callback
 
     def _on_health(self, health: Health) -> None:
-        self.worker_health[health.worker] = health
+        self.worker_health[health.worker] = (health, self.clock())
         if self.supervisor is not None:
             self.supervisor.on_health(health.worker, self.clock())
 
@@ -292,8 +294,14 @@ class GroundStation:
             self.supervisor.on_alive(name, alive)
 
     def _on_worker_started(self, name: str) -> None:
+        """A (re)started detection worker gets the current target again (the configured one
+        at start, or the last one an operator set)."""
         if name == "detection" and self._target_image is not None:
-            self._spawn(self._forward_target(self._target_image), "resend-target")
+            self._spawn(self._resend_target(self._target_image), "resend-target")
+
+    async def _resend_target(self, image: bytes) -> None:
+        ok, message = await self._forward_target(image)
+        (log.info if ok else log.error)("target sent to the detection worker: %s", message)
 
     # -- operator -----------------------------------------------------------------------------------
     def _on_query(self, query: zenoh.Query) -> None:
@@ -360,11 +368,15 @@ class GroundStation:
         session, key = self.session, self.keys.target
 
         def ask() -> tuple[bool, str]:
-            for reply in session.get(key, payload=image, timeout=30.0):
-                if reply.ok is not None:
-                    return True, reply.ok.payload.to_bytes().decode(errors="replace")
-                return False, reply.err.payload.to_bytes().decode(errors="replace")
-            return False, "no detection worker answered"
+            deadline = time.monotonic() + 30.0  # a (re)starting worker needs a few seconds
+            while True:
+                for reply in session.get(key, payload=image, timeout=30.0):
+                    if reply.ok is not None:
+                        return True, reply.ok.payload.to_bytes().decode(errors="replace")
+                    return False, reply.err.payload.to_bytes().decode(errors="replace")
+                if time.monotonic() > deadline:
+                    return False, "no detection worker answered within 30 s"
+                time.sleep(0.3)
         return await asyncio.to_thread(ask)
 
     async def _auto_takeoff(self) -> None:
@@ -416,9 +428,18 @@ class GroundStation:
             frame_rate_hz=self._rate(self.frame_times), command_rate_hz=self._rate(self.command_times),
             latency_p50_ms=percentile(lat, 50), latency_p99_ms=percentile(lat, 99),
             battery=self.vehicle.battery(),
-            workers=self.supervisor.status() if self.supervisor else {n: "remote" for n in self.worker_health},
+            workers=self._worker_states(),
             dropped={n: d.total for n, d in self._decoders.items()}, stamp=self.clock(),
             frame_seq=self._seq)
+
+    def _worker_states(self) -> dict[str, str]:
+        """Supervised workers by their state; others (remote) by the age of their last health."""
+        now = self.clock()
+        states = {n: ("remote" if now - h_at < self.cfg.workers.silent_timeout_s else "remote, silent")
+                  for n, (h, h_at) in self.worker_health.items()}
+        if self.supervisor is not None:
+            states.update(self.supervisor.status())
+        return states
 
     async def _telemetry_loop(self) -> None:
         period = 1.0 / self.cfg.telemetry_hz

@@ -129,8 +129,7 @@ class ServiceConfig:
     zenoh_config: Optional[str] = None
     telemetry_hz: float = 10.0
     auto_arm: bool = False  # arm and take off as soon as running (the demo does)
-    reference_image: str = ""  # target set at start (else via `oavat operator set-target`)
-    prototype: str = ""  # or a prebuilt prototype .npz
+    reference_image: str = ""  # target image sent to the detection worker at start (PNG/JPEG)
     source: SourceConfig = field(default_factory=SourceConfig)
     merge: MergeConfig = field(default_factory=MergeConfig)
     rc: RcConfig = field(default_factory=RcConfig)
@@ -140,6 +139,8 @@ class ServiceConfig:
     def __post_init__(self) -> None:
         validate_vehicle(self.vehicle)
         _positive(self, "telemetry_hz")
+        if self.reference_image and not Path(self.reference_image).is_file():
+            raise FileNotFoundError(f"reference_image not found: {self.reference_image}")
 
 
 _SECTIONS = {"source": SourceConfig, "merge": MergeConfig, "rc": RcConfig,
