@@ -88,7 +88,7 @@ class _OAVAT:
         if planner is not None:
             ckpt = planner_checkpoint(planner)
             from algorithms.planning.recovery import RecoveryController
-            self._planner_factory = lambda: RecoveryController.from_checkpoint(ckpt)
+            self._planner_factory = lambda dt: RecoveryController.from_checkpoint(ckpt, dt=dt)
 
     def reset(self, world, obs, info) -> None:
         from algorithms.perception.descriptor import HSVStripeDescriptor
@@ -112,12 +112,14 @@ class _OAVAT:
         cfg = dataclasses.replace(base, augment=self.augment,
                                   ema=dataclasses.replace(base.ema, mode=self.ema),
                                   kalman=dataclasses.replace(base.kalman, mode=self.kalman))
-        hook = self._planner_factory() if self._planner_factory else None
-        self.pipe = OAVATPipeline(cfg, proto, LabelImageSegmenter(), desc, planner=hook)
-        self._dt = world.config.dt
+        self.hook = self._planner_factory(world.config.dt) if self._planner_factory else None
+        self.pipe = OAVATPipeline(cfg, proto, LabelImageSegmenter(), desc, planner=self.hook)
 
     def act(self, obs, info) -> np.ndarray:
-        return self.pipe.step(obs.rgb, obs.stamp, aux=obs.labels).action
+        res = self.pipe.step(obs.rgb, obs.stamp, aux=obs.labels)
+        if self.hook is not None:
+            self.hook.observe_phase(res.phase.value)
+        return res.action
 
 
 TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {

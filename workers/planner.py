@@ -19,6 +19,7 @@ from typing import Any, Optional
 import numpy as np
 
 from algorithms.planning.planner import DiffusionPlanner, StraightLinePlanner
+from algorithms.planning.recovery import PlanSchedule
 from protocol import FrameDecoder, Keys, MessageDecoder, PlannedPath, TrackState
 from workers.runtime import Input, Output, worker_main
 
@@ -41,14 +42,12 @@ class PlannerLogic:
 
     def __init__(self, planner: Any, replan_every: int = 10, max_plans: int = 5, history: int = 32) -> None:
         self.planner = planner
-        self.replan_every = replan_every
-        self.max_plans = max_plans
+        self.schedule = PlanSchedule(replan_every, max_plans)
         self.frames: OrderedDict[int, np.ndarray] = OrderedDict()
         self.history = history
         self._plan_id = 0
-        self._active_frame: Optional[int] = None
-        self._plans_this_loss = 0
-        self._gave_up = False
+        self._in_loss = False
+        self._last_frame = -1
         self._seq = 0
         self._key = ""
 
@@ -78,31 +77,31 @@ class PlannerLogic:
                 self.frames.popitem(last=False)
         st: TrackState = trigger
         if st.phase != "plan":
-            if self._active_frame is not None or self._gave_up:
+            if self._in_loss:
                 reason = "target re-acquired" if st.phase == "track" else f"phase {st.phase}"
-                self._active_frame, self._plans_this_loss, self._gave_up = None, 0, False
+                self._in_loss = False
+                self.schedule.reset()
                 return [self._msg("abandoned", reason, st.frame_seq, now)]
             return []
-        if self._gave_up:
+        if st.frame_seq <= self._last_frame:
             return []
-        due = self._active_frame is None or st.frame_seq - self._active_frame >= self.replan_every
-        if not due:
-            return []
-        if self._plans_this_loss >= self.max_plans:
-            self._gave_up = True
-            return [self._msg("gave_up", f"gave up after {self.max_plans} plans", st.frame_seq, now)]
         pixels = self.frames.get(st.frame_seq)
         if pixels is None or st.box is None:
-            return []  # the frame has not arrived yet (or no prediction): try with the next state
+            return []  # its frame has not arrived yet (or no prediction): the next state will do
+        self._last_frame = st.frame_seq
+        self._in_loss = True
+        decision = self.schedule.tick()
+        if decision == "give_up":
+            return [self._msg("gave_up", f"gave up after {self.schedule.max_plans} plans", st.frame_seq, now)]
+        if decision != "plan":
+            return []
         h, w = pixels.shape[:2]
         box_norm = np.array([st.box[0] / w, st.box[1] / h, st.box[2] / w, st.box[3] / h])
         t0 = time.perf_counter()
         path = self.planner.plan(pixels, box_norm, seed=self._plan_id)
         latency = (time.perf_counter() - t0) * 1e3
         self._plan_id += 1
-        self._plans_this_loss += 1
-        self._active_frame = st.frame_seq
-        return [self._msg("active", f"plan {self._plans_this_loss}/{self.max_plans}", st.frame_seq, now,
+        return [self._msg("active", f"plan {self.schedule.plans}/{self.schedule.max_plans}", st.frame_seq, now,
                           path.waypoints, latency)]
 
 

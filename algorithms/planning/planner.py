@@ -1,0 +1,198 @@
+"""Recovery-path planners: the OA-VAT diffusion planner and a straight-line baseline.
+
+Both return a :class:`Path` of ``T_p`` body-frame waypoints (x forward, y left, metres) relative to
+the tracker's pose when the image was taken; the start point (0, 0) is implied, not included.
+``plan`` blocks for the duration of inference (diffusion: ~20 ms with 8 DDIM steps on one CPU core).
+"""
+from __future__ import annotations
+
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+from algorithms.planning.camera import PinholeCamera
+
+if TYPE_CHECKING:  # torch stays unimported for the straight-line baseline
+    from algorithms.planning.model import TrajectoryDiffusion
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Path:
+    """A planned path.
+
+    Attributes:
+        waypoints: (T, 2) float64 body-frame metres at plan time, equally spaced in arc length,
+            the last one is the goal; the start (0, 0) is implied.
+        source: name of the planner that produced it.
+        latency_ms: wall time ``plan`` took.
+    """
+
+    waypoints: np.ndarray
+    source: str = ""
+    latency_ms: float = 0.0
+
+    def __post_init__(self) -> None:
+        w = np.asarray(self.waypoints, dtype=np.float64)
+        if w.ndim != 2 or w.shape[1] != 2 or len(w) == 0 or not np.all(np.isfinite(w)):
+            raise ValueError(f"waypoints must be a finite (T, 2) array, got shape {np.shape(self.waypoints)}")
+        object.__setattr__(self, "waypoints", w)
+
+    @property
+    def goal(self) -> np.ndarray:
+        return self.waypoints[-1]
+
+    def with_start(self) -> np.ndarray:
+        """(T + 1, 2) waypoints with the implied start (0, 0) prepended."""
+        return np.vstack([np.zeros((1, 2)), self.waypoints])
+
+
+class Planner(Protocol):
+    def plan(self, image_rgb: np.ndarray, box_norm: np.ndarray | None, seed: int | None = None) -> Path: ...
+
+
+def _check_image(image_rgb: np.ndarray, width: int, height: int) -> np.ndarray:
+    img = np.asarray(image_rgb)
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        raise ValueError(f"image_rgb must be (H, W, 3) uint8 RGB, got {img.dtype} {img.shape}")
+    if img.shape[:2] != (height, width):
+        import cv2  # only when a resize is needed
+        img = cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA)
+    return img
+
+
+def _check_box(box_norm: np.ndarray | None) -> np.ndarray:
+    if box_norm is None:
+        raise ValueError("box_norm is required by this planner, got None")
+    b = np.asarray(box_norm, dtype=np.float64).reshape(-1)
+    if b.shape != (4,) or not np.all(np.isfinite(b)) or b[2] <= 0 or b[3] <= 0:
+        raise ValueError(f"box_norm must be finite [cx, cy, w, h] with w, h > 0, got {box_norm!r}")
+    return b
+
+
+class DiffusionPlanner:
+    """OA-VAT occlusion-aware planner: DDIM sampling of a trajectory given image (+ box).
+
+    Not thread-safe: use one instance per thread. Latency follows torch's intra-op thread count
+    (set it with ``torch.set_num_threads``; 1 thread: ~21 ms for 8 DDIM steps on this CPU).
+    """
+
+    def __init__(self, model: TrajectoryDiffusion, num_steps: int | None = None, device: str = "cpu") -> None:
+        """Wrap a model; ``num_steps`` DDIM steps per plan (default: the model config's)."""
+        self.model = model.to(device).eval()
+        self.device = device
+        self.num_steps = int(num_steps or model.config.num_inference_steps)
+        if not 1 <= self.num_steps <= model.config.num_train_timesteps:
+            raise ValueError(f"num_steps must be in [1, {model.config.num_train_timesteps}], got {self.num_steps}")
+        self._rng = np.random.default_rng()
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str], num_steps: int | None = None, device: str = "cpu") -> "DiffusionPlanner":
+        """Load a checkpoint written by ``algorithms.planning.checkpoint.save_checkpoint``.
+
+        Raises:
+            CheckpointError: missing or corrupt checkpoint.
+        """
+        from algorithms.planning.checkpoint import load_checkpoint
+        model, _ = load_checkpoint(path, device=device)
+        return cls(model, num_steps=num_steps, device=device)
+
+    @property
+    def uses_box(self) -> bool:
+        return self.model.config.use_box
+
+    @property
+    def horizon(self) -> int:
+        return self.model.config.horizon
+
+    def plan(self, image_rgb: np.ndarray, box_norm: np.ndarray | None, seed: int | None = None) -> Path:
+        """Plan one recovery path.
+
+        Args:
+            image_rgb: (H, W, 3) uint8 RGB; resized to the model's size if different.
+            box_norm: (4,) [cx, cy, w, h] / (W, H, W, H) of the (predicted) target box; may be None
+                only for a no-box model (ignored by it otherwise).
+            seed: seeds the initial noise (same seed + same input -> same path); None = fresh noise.
+        Returns:
+            Path with (T_p, 2) body-frame waypoints in metres.
+        """
+        import torch
+
+        t0 = time.perf_counter()
+        cfg = self.model.config
+        img = _check_image(image_rgb, cfg.image_width, cfg.image_height)
+        box = _check_box(box_norm) if self.uses_box else None
+        gen = torch.Generator(device="cpu").manual_seed(int(seed) if seed is not None else int(self._rng.integers(2 ** 62)))
+        img_t = torch.from_numpy(np.ascontiguousarray(img))[None].to(self.device)
+        box_t = None if box is None else torch.from_numpy(box.astype(np.float32))[None].to(self.device)
+        with torch.inference_mode():
+            x = self.model.sample(img_t, box_t, self.num_steps, generator=gen)
+        wp = x[0].cpu().numpy().astype(np.float64)
+        return Path(wp, source="diffusion" if self.uses_box else "diffusion-nobox",
+                    latency_ms=(time.perf_counter() - t0) * 1e3)
+
+
+@dataclass(frozen=True)
+class StraightLineConfig:
+    """Straight-line baseline settings.
+
+    Attributes:
+        horizon: number of waypoints T_p.
+        standoff_m: the path stops this far short of the predicted target (the expert's viewing distance).
+        person_height_m: nominal person height used to get distance from the box height.
+        max_range_m: predicted target distance is clipped to this.
+        camera: camera model (image size and FOV) used for back-projection.
+    """
+
+    horizon: int = 8
+    standoff_m: float = 2.5
+    person_height_m: float = 1.7
+    max_range_m: float = 10.0
+    camera: PinholeCamera = field(default_factory=PinholeCamera)
+
+    def __post_init__(self) -> None:
+        if self.horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {self.horizon}")
+        if self.standoff_m < 0:
+            raise ValueError(f"standoff_m must be >= 0, got {self.standoff_m}")
+        if not self.person_height_m > 0:
+            raise ValueError(f"person_height_m must be > 0, got {self.person_height_m}")
+        if not self.max_range_m > 0:
+            raise ValueError(f"max_range_m must be > 0, got {self.max_range_m}")
+
+
+class StraightLinePlanner:
+    """Baseline: fly straight towards where the box says the target is, stopping ``standoff_m`` short.
+
+    The target's ground position comes from back-projecting the box (distance from its height with
+    a nominal person height, bearing from its centre column via the camera's FOV). Ignores the image.
+    """
+
+    def __init__(self, config: StraightLineConfig | None = None) -> None:
+        self.config = config or StraightLineConfig()
+
+    @property
+    def horizon(self) -> int:
+        return self.config.horizon
+
+    def predicted_target(self, box_norm: np.ndarray) -> np.ndarray:
+        """(2,) body-frame metres of the target implied by the box (range-clipped)."""
+        p = self.config.camera.box_to_ground_point(_check_box(box_norm), self.config.person_height_m)
+        r = float(np.linalg.norm(p))
+        return p * (self.config.max_range_m / r) if r > self.config.max_range_m else p
+
+    def plan(self, image_rgb: np.ndarray | None, box_norm: np.ndarray | None, seed: int | None = None) -> Path:
+        """Plan a straight path; ``image_rgb`` and ``seed`` are accepted for API parity and ignored."""
+        from algorithms.planning.geometry import resample_polyline
+
+        t0 = time.perf_counter()
+        target = self.predicted_target(box_norm)
+        r = float(np.linalg.norm(target))
+        end = target * max(0.0, r - self.config.standoff_m) / r if r > 1e-9 else np.zeros(2)
+        wp = resample_polyline(np.stack([np.zeros(2), end]), self.config.horizon)
+        return Path(wp, source="straight", latency_ms=(time.perf_counter() - t0) * 1e3)

@@ -1,0 +1,98 @@
+"""Recovery behaviour in the PLAN phase: when to (re)plan, and lock-step plan-and-follow.
+
+`PlanSchedule` is the policy shared by the planner worker (service) and `RecoveryController`
+(lock-step benchmarks): plan on entering PLAN, re-plan every `replan_every` lost frames
+(receding horizon), give up after `max_plans` plans in one loss and hover.
+
+`RecoveryController` is the pipeline's planner hook for lock-step runs (`OAVATPipeline(...,
+planner=hook)`): `hook(image, box_norm) -> action`, plans with a `Planner` and follows the path
+with the pure-pursuit `PathFollower`, integrating its own commands over the fixed step `dt`.
+Call `observe_phase(phase)` after every pipeline step so a new loss starts a new schedule.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path as FsPath
+from typing import Optional
+
+import numpy as np
+
+from algorithms.planning.follower import FollowerConfig, PathFollower
+from algorithms.planning.planner import Planner
+
+
+@dataclass
+class PlanSchedule:
+    """Counts the frames of one loss. `tick()` per lost frame -> "plan", "give_up" or None."""
+
+    replan_every: int = 10
+    max_plans: int = 5
+
+    def __post_init__(self) -> None:
+        if self.replan_every < 1 or self.max_plans < 1:
+            raise ValueError(f"replan_every and max_plans must be >= 1, got {self.replan_every}, {self.max_plans}")
+        self.reset()
+
+    def reset(self) -> None:
+        self.frames_since_plan: Optional[int] = None
+        self.plans = 0
+        self.gave_up = False
+
+    def tick(self) -> Optional[str]:
+        if self.gave_up:
+            return None
+        if self.frames_since_plan is not None:
+            self.frames_since_plan += 1
+        if self.frames_since_plan is None or self.frames_since_plan >= self.replan_every:
+            if self.plans >= self.max_plans:
+                self.gave_up = True
+                return "give_up"
+            self.plans += 1
+            self.frames_since_plan = 0
+            return "plan"
+        return None
+
+
+class RecoveryController:
+    """Planner + path follower as one lock-step hook. Blocking: a plan costs ~10-40 ms (CPU)."""
+
+    def __init__(self, planner: Planner, dt: float = 0.1, schedule: Optional[PlanSchedule] = None,
+                 follower: Optional[FollowerConfig] = None, seed: int = 0) -> None:
+        if not dt > 0:
+            raise ValueError(f"dt must be > 0 s, got {dt!r}")
+        self.planner, self.dt = planner, dt
+        self.schedule = schedule or PlanSchedule()
+        self.follower = PathFollower(follower)
+        self._active = False
+        self._seed = seed
+        self.plans_made = 0
+        self.last_path = None
+
+    @classmethod
+    def from_checkpoint(cls, path: str | FsPath, dt: float = 0.1, num_steps: Optional[int] = None,
+                        **kw) -> "RecoveryController":
+        from algorithms.planning.planner import DiffusionPlanner
+        return cls(DiffusionPlanner.load(path, num_steps=num_steps), dt=dt, **kw)
+
+    def observe_phase(self, phase: str) -> None:
+        """Tell the hook the pipeline's phase after a step; leaving PLAN ends the loss."""
+        if phase != "plan":
+            self.schedule.reset()
+            self._active = False
+
+    def __call__(self, image_rgb: np.ndarray, box_norm: np.ndarray) -> Optional[np.ndarray]:
+        decision = self.schedule.tick()
+        if decision == "plan":
+            self._seed += 1
+            path = self.planner.plan(image_rgb, box_norm, seed=self._seed)
+            self.follower.reset(path.waypoints)
+            self.last_path, self._active = path, True
+            self.plans_made += 1
+        elif decision == "give_up":
+            self._active = False
+        if not self._active:
+            return np.zeros(4)  # gave up: hover
+        action = self.follower.step(self.dt)
+        if self.follower.done:
+            return np.zeros(4)  # at the end of the path: wait there for the next plan
+        return action

@@ -1,0 +1,1 @@
+"""Planner benchmark tools: Planning-20k-style data collection, training and evaluation."""

@@ -1,0 +1,292 @@
+"""Planning-20k-style data collection: occluded-target scenes, images, boxes, expert A* paths.
+
+For every sample index ``i`` (its own RNG ``default_rng([seed, i])``, so results do not depend on
+the number of workers): draw an occlusion structure (``i % 3``: single, double, corridor) in an empty
+room with clutter, render the tracker's view (``i % 5 >= 2``: randomized textures and lighting,
+else default look), keep it only when the target is in front of the camera, mostly hidden
+(visible fraction <= ``max_visible_fraction`` of its unoccluded pixels) and a viewpoint at ~2.5 m
+is reachable by A* on the inflated grid; otherwise redraw.
+
+On-disk format (``out_dir``)::
+
+    manifest.json             format/version, config, field table, shard list, rejection stats
+    shard_00000.npz ...       np.savez_compressed, no pickle; per sample (N = shard count):
+      image        uint8   (N, H, W, 3)   RGB tracker view
+      box          float32 (N, 4)         target amodal box [cx, cy, w, h] / (W, H, W, H) (unclipped)
+      traj         float32 (N, T, 2)      expert waypoints, tracker body frame at capture, m
+                                          (arc-length samples k/T, k = 1..T; start (0, 0) implied)
+      grid         bool    (N, G, G)      raw occupancy, row = y, col = x, padded with True
+      grid_origin  float32 (N, 2)         world (x, y) m of the centre of cell (0, 0)
+      tracker_pose float32 (N, 3)         world (x, y, yaw) m, rad
+      target_xy    float32 (N, 2)         world m
+      visible_fraction float32 (N,), goal_distance float32 (N,) m, expert_length float32 (N,) m
+      room         float32 (N, 4)         [x_min, x_max, y_min, y_max] m
+      obstacles    float32 (N, 8, 6)      [cx, cy, hx, hy, height, kind] m, NaN rows unused
+      person       float32 (N, 15)        target colours (4 x rgb), height scale, yaw, gait phase
+      structure    int8    (N,)           0 single, 1 double, 2 corridor
+      textured     bool    (N,)
+      index        int64   (N,)           global sample index
+
+CLI: ``python -m bench.planner.collect --out data/planning20k [--samples N] [--workers K] [--seed S]``.
+Blocking; CPU bound (~60 ms per kept sample on one core).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import multiprocessing as mp
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path as FsPath
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from algorithms.planning.geometry import resample_polyline, world_to_body
+from bench.planner.expert import ExpertConfig, plan_expert
+from bench.planner.scene import (STRUCTURES, SceneConfig, layout_to_arrays, occupancy, padded_grid, render_layout,
+                                 sample_layout)
+
+log = logging.getLogger(__name__)
+
+FORMAT = "oavat-planning"
+VERSION = 1
+FIELDS: dict[str, str] = {
+    "image": "uint8 (N, H, W, 3) RGB tracker view",
+    "box": "float32 (N, 4) amodal target box [cx, cy, w, h] / (W, H, W, H), unclipped",
+    "traj": "float32 (N, T, 2) expert waypoints in the tracker body frame at capture (x fwd, y left), m",
+    "grid": "bool (N, G, G) raw occupancy (row = y, col = x), padded with True",
+    "grid_origin": "float32 (N, 2) world (x, y) of the centre of cell (0, 0), m",
+    "tracker_pose": "float32 (N, 3) world (x, y, yaw), m / rad",
+    "target_xy": "float32 (N, 2) world target position, m",
+    "visible_fraction": "float32 (N,) visible / unoccluded target pixels",
+    "goal_distance": "float32 (N,) expert goal to target distance, m",
+    "expert_length": "float32 (N,) expert path length, m",
+    "room": "float32 (N, 4) room bounds [x_min, x_max, y_min, y_max], m",
+    "obstacles": "float32 (N, 8, 6) [cx, cy, hx, hy, height, kind 0 occluder / 1 clutter], m; NaN rows unused",
+    "person": "float32 (N, 15) target shirt/trousers/skin/hair rgb, height scale, yaw rad, gait phase rad",
+    "structure": "int8 (N,) 0 single, 1 double, 2 corridor",
+    "textured": "bool (N,) randomized textures and lighting",
+    "index": "int64 (N,) global sample index",
+}
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    """Collector settings.
+
+    Attributes:
+        samples: number of samples; seed: base seed; workers: processes; shard_size: samples per file.
+        horizon: T_p waypoints per expert trajectory.
+        max_visible_fraction: keep only samples whose target shows at most this fraction of its pixels.
+        min_silhouette_px: the unoccluded target must cover at least this many pixels of the image.
+        max_attempts: redraws per sample before giving up (RuntimeError).
+    """
+
+    samples: int = 20000
+    seed: int = 0
+    workers: int = 2
+    shard_size: int = 250
+    horizon: int = 8
+    max_visible_fraction: float = 0.35
+    min_silhouette_px: int = 60
+    max_attempts: int = 500
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    expert: ExpertConfig = field(default_factory=ExpertConfig)
+
+    def __post_init__(self) -> None:
+        for name in ("samples", "workers", "shard_size", "horizon", "min_silhouette_px", "max_attempts"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"CollectConfig.{name} must be a positive integer, got {v!r}")
+        if not 0.0 <= self.max_visible_fraction < 1.0:
+            raise ValueError(f"CollectConfig.max_visible_fraction must be in [0, 1), got {self.max_visible_fraction}")
+
+
+def is_textured(index: int) -> bool:
+    """Samples with index % 5 in {2, 3, 4} (60 %: 12k of 20k) use randomized textures/lighting."""
+    return index % 5 >= 2
+
+
+def structure_of(index: int) -> str:
+    return STRUCTURES[index % len(STRUCTURES)]
+
+
+def make_sample(index: int, cfg: CollectConfig, stats: dict[str, int] | None = None) -> dict[str, np.ndarray]:
+    """Draw until one valid sample for ``index``; returns one row of every field (see module doc)."""
+    rng = np.random.default_rng([cfg.seed, index])
+    structure, textured = structure_of(index), is_textured(index)
+    sc = cfg.scene
+    stats = stats if stats is not None else {}
+    for _ in range(cfg.max_attempts):
+        stats["attempts"] = stats.get("attempts", 0) + 1
+        layout = sample_layout(rng, structure, sc)
+        if layout is None:
+            stats["rejected_layout"] = stats.get("rejected_layout", 0) + 1
+            continue
+        obs = render_layout(layout, sc, textured, rng)
+        b = obs.box_px
+        if (b is None or obs.silhouette_px < cfg.min_silhouette_px
+                or not (0.0 <= b[0] <= sc.image_width and 0.0 <= b[1] <= sc.image_height)):
+            stats["rejected_not_in_view"] = stats.get("rejected_not_in_view", 0) + 1
+            continue
+        if obs.visible_fraction > cfg.max_visible_fraction:
+            stats["rejected_visible"] = stats.get("rejected_visible", 0) + 1
+            continue
+        grid = occupancy(layout)
+        tracker = np.asarray(layout.tracker, dtype=np.float64)
+        target = np.asarray(layout.target[:2], dtype=np.float64)
+        expert = plan_expert(grid, tracker[:2], target, cfg.expert)
+        if expert is None:
+            stats["rejected_expert"] = stats.get("rejected_expert", 0) + 1
+            continue
+        traj = resample_polyline(world_to_body(expert.points_world, tracker), cfg.horizon)
+        stats["kept"] = stats.get("kept", 0) + 1
+        return {
+            "image": obs.rgb,
+            "box": (b / np.array([sc.image_width, sc.image_height] * 2)).astype(np.float32),
+            "traj": traj.astype(np.float32),
+            "grid": padded_grid(grid, sc.grid_cells),
+            "grid_origin": np.asarray(grid.origin, dtype=np.float32),
+            "tracker_pose": tracker.astype(np.float32),
+            "target_xy": target.astype(np.float32),
+            "visible_fraction": np.float32(obs.visible_fraction),
+            "goal_distance": np.float32(expert.goal_distance),
+            "expert_length": np.float32(expert.length_m),
+            **layout_to_arrays(layout),
+            "structure": np.int8(STRUCTURES.index(structure)),
+            "textured": np.bool_(textured),
+            "index": np.int64(index),
+        }
+    raise RuntimeError(f"sample {index}: no valid scene in {cfg.max_attempts} attempts (stats {stats})")
+
+
+def _shard_name(k: int) -> str:
+    return f"shard_{k:05d}.npz"
+
+
+def _write_shard(args: tuple[int, int, int, CollectConfig, str]) -> tuple[int, int, dict[str, int], float]:
+    """Worker: build samples [start, start + count) and write shard k. Returns (k, count, stats, seconds)."""
+    k, start, count, cfg, out_dir = args
+    t0 = time.monotonic()
+    stats: dict[str, int] = {}
+    rows = [make_sample(i, cfg, stats) for i in range(start, start + count)]
+    arrays = {name: np.stack([r[name] for r in rows]) for name in FIELDS}
+    path = os.path.join(out_dir, _shard_name(k))
+    tmp = path + ".tmp.npz"
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)
+    return k, count, stats, time.monotonic() - t0
+
+
+def _shard_ok(path: str, count: int) -> bool:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return int(z["index"].shape[0]) == count
+    except Exception:  # unreadable or partial: rebuild
+        return False
+
+
+def _bar(done: int, total: int, width: int = 30) -> str:
+    n = int(width * done / max(total, 1))
+    return "[" + "#" * n + "." * (width - n) + "]"
+
+
+def collect(cfg: CollectConfig, out_dir: str | os.PathLike[str], progress: Callable[[str], None] = print) -> dict[str, Any]:
+    """Collect ``cfg.samples`` samples into ``out_dir`` (existing complete shards are kept: resumable).
+
+    Returns the manifest (also written to ``out_dir/manifest.json``). Blocking.
+    """
+    out = FsPath(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    shard_size = min(cfg.shard_size, max(1, math.ceil(cfg.samples / cfg.workers)))
+    jobs, shards = [], []
+    for k, start in enumerate(range(0, cfg.samples, shard_size)):
+        count = min(shard_size, cfg.samples - start)
+        shards.append({"file": _shard_name(k), "start": start, "count": count})
+        if not _shard_ok(str(out / _shard_name(k)), count):
+            jobs.append((k, start, count, cfg, str(out)))
+    total_stats: dict[str, int] = {}
+    done = cfg.samples - sum(j[2] for j in jobs)
+    t0 = time.monotonic()
+    progress(f"collect: {cfg.samples} samples in {len(shards)} shards, {len(jobs)} to build, {cfg.workers} workers -> {out}")
+    if jobs:
+        if cfg.workers == 1:
+            results = map(_write_shard, jobs)
+            pool = None
+        else:
+            pool = mp.get_context("spawn").Pool(cfg.workers)
+            results = pool.imap_unordered(_write_shard, jobs)
+        try:
+            built = 0
+            for k, count, stats, secs in results:
+                built += count
+                done += count
+                for key, v in stats.items():
+                    total_stats[key] = total_stats.get(key, 0) + v
+                rate = built / max(time.monotonic() - t0, 1e-9)
+                eta = (cfg.samples - done) / max(rate, 1e-9)
+                progress(f"{_bar(done, cfg.samples)} {done}/{cfg.samples} samples  {rate:.1f}/s  ETA {eta / 60:.1f} min"
+                         f"  (shard {k}: {secs:.1f} s)")
+        except BaseException:  # Ctrl-C or a failed sample: stop the workers now, keep finished shards
+            if pool is not None:
+                pool.terminate()
+                pool.join()
+            raise
+        if pool is not None:
+            pool.close()
+            pool.join()
+    manifest = {
+        "format": FORMAT,
+        "version": VERSION,
+        "samples": cfg.samples,
+        "seed": cfg.seed,
+        "horizon": cfg.horizon,
+        "image_size": [cfg.scene.image_width, cfg.scene.image_height],
+        "grid": {"resolution": cfg.scene.resolution, "cells": cfg.scene.grid_cells,
+                 "origin": "world (x, y) of the centre of cell (0, 0); row = y, col = x; padding is occupied"},
+        "structures": list(STRUCTURES),
+        "config": {k: v for k, v in asdict(cfg).items() if k != "workers"},
+        "fields": FIELDS,
+        "shards": shards,
+        "stats_this_run": total_stats,
+        "created_unix": time.time(),
+    }
+    tmp = out / "manifest.json.tmp"
+    tmp.write_text(json.dumps(manifest, indent=1))
+    os.replace(tmp, out / "manifest.json")
+    progress(f"collect: done in {time.monotonic() - t0:.1f} s; stats {total_stats}")
+    return manifest
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="oavat planner collect", description="Collect a Planning-20k-style data set.")
+    ap.add_argument("--out", required=True, help="output folder (shards + manifest.json)")
+    ap.add_argument("--samples", type=int, default=20000, help="number of samples (default 20000)")
+    ap.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
+    ap.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    ap.add_argument("--shard-size", type=int, default=250, help="samples per shard file (default 250)")
+    ap.add_argument("--horizon", type=int, default=8, help="waypoints per trajectory T_p (default 8)")
+    ap.add_argument("--max-visible-fraction", type=float, default=0.35)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """CLI entry (the lead wires ``oavat planner collect``). Returns the exit code."""
+    args = build_parser().parse_args(argv)
+    try:
+        cfg = CollectConfig(samples=args.samples, seed=args.seed, workers=args.workers, shard_size=args.shard_size,
+                            horizon=args.horizon, max_visible_fraction=args.max_visible_fraction)
+    except ValueError as exc:
+        print(f"oavat planner collect: {exc}", file=sys.stderr)
+        return 2
+    collect(cfg, args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

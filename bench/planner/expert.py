@@ -1,0 +1,182 @@
+"""Expert recovery paths: A* on the inflated occupancy grid to a viewpoint that sees the target.
+
+Goal set: free cells of the inflated grid whose distance to the target is in
+[d_min, d_max] and that have a line of sight to the target on the raw grid. One A* search with a goal
+set (terminal cost ``w * |d - d_star|``, admissible heuristic ``max(0, |cell - target| - d_max)``) finds
+the cheapest path, which is then string-pulled (``sim.astar.simplify``) on the inflated grid.
+Pure numpy + heapq; blocking, ~10-100 ms per call on a 12 m room at 0.1 m.
+"""
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.astar import simplify
+from sim.occupancy import OccupancyGrid
+
+Cell = tuple[int, int]
+_SQRT2 = math.sqrt(2.0)
+_MOVES = ((-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
+          (-1, -1, _SQRT2), (-1, 1, _SQRT2), (1, -1, _SQRT2), (1, 1, _SQRT2))
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    """Expert settings.
+
+    Attributes:
+        drone_radius_m: obstacles are inflated by this (plus ``clearance_m``) for planning.
+        clearance_m: extra safety margin.
+        d_star: desired viewing distance (m); d_min/d_max: accepted goal distances (m).
+        distance_weight: terminal cost per metre of |d - d_star|, in metres of path.
+        min_path_m / max_path_m: expert paths outside this length are rejected.
+        los_margin_m: the goal's line of sight to the target must clear obstacles by this much
+            (robust to rounding when the path is stored and re-expressed).
+    """
+
+    drone_radius_m: float = 0.15
+    clearance_m: float = 0.15
+    d_star: float = 2.5
+    d_min: float = 2.0
+    d_max: float = 3.0
+    distance_weight: float = 2.0
+    min_path_m: float = 0.5
+    max_path_m: float = 12.0
+    los_margin_m: float = 0.1
+
+    def __post_init__(self) -> None:
+        if not 0 < self.d_min <= self.d_star <= self.d_max:
+            raise ValueError(f"need 0 < d_min <= d_star <= d_max, got {self.d_min}, {self.d_star}, {self.d_max}")
+        if self.drone_radius_m < 0 or self.clearance_m < 0:
+            raise ValueError(f"drone_radius_m/clearance_m must be >= 0, got {self.drone_radius_m}, {self.clearance_m}")
+
+
+@dataclass(frozen=True)
+class ExpertPath:
+    """points_world: (N, 2) world metres from the tracker's position to the goal (string-pulled);
+    goal_distance: metres from the goal to the target; length_m: path length."""
+
+    points_world: np.ndarray
+    goal_distance: float
+    length_m: float
+
+
+def segments_free(occupied: np.ndarray, grid: OccupancyGrid, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Vectorised line-of-sight: (K, 2) starts, (2,) or (K, 2) ends (world m) -> (K,) bool free.
+
+    Samples every half cell; a sample outside the grid counts as blocked.
+    """
+    a = np.asarray(a, float).reshape(-1, 2)
+    b = np.broadcast_to(np.asarray(b, float), a.shape)
+    n = int(math.ceil(float(np.max(np.linalg.norm(b - a, axis=1), initial=0.0)) / (grid.resolution * 0.5))) + 2
+    t = np.linspace(0.0, 1.0, n)[None, :, None]
+    pts = a[:, None, :] + t * (b - a)[:, None, :]
+    col = np.floor((pts[..., 0] - grid.origin[0]) / grid.resolution + 0.5).astype(np.int64)
+    row = np.floor((pts[..., 1] - grid.origin[1]) / grid.resolution + 0.5).astype(np.int64)
+    inside = (row >= 0) & (row < occupied.shape[0]) & (col >= 0) & (col < occupied.shape[1])
+    hit = np.ones(row.shape, dtype=bool)
+    hit[inside] = occupied[row[inside], col[inside]]
+    return ~hit.any(axis=1)
+
+
+def astar_to_goal_set(occupied: np.ndarray, start: Cell, goal_cost: dict[Cell, float], centre: Cell,
+                      radius_cells: float) -> list[Cell] | None:
+    """8-connected A* (no corner cutting) from ``start`` to the cheapest of several goals.
+
+    Cost = path length in cells + ``goal_cost[goal]``. Every goal lies within ``radius_cells`` of
+    ``centre``, so ``max(0, |cell - centre| - radius_cells)`` is an admissible heuristic.
+    Returns the cell list start..goal or None.
+    """
+    rows, cols = occupied.shape
+    if not (0 <= start[0] < rows and 0 <= start[1] < cols) or occupied[start] or not goal_cost:
+        return None
+    blocked = occupied.tolist()
+
+    def h(c: Cell) -> float:
+        return max(0.0, math.hypot(c[0] - centre[0], c[1] - centre[1]) - radius_cells)
+
+    sink: Cell = (-1, -1)
+    g: dict[Cell, float] = {start: 0.0}
+    parent: dict[Cell, Cell] = {}
+    heap = [(h(start), 0.0, start)]
+    closed: set[Cell] = set()
+    while heap:
+        _, gc, cur = heapq.heappop(heap)
+        if cur == sink:
+            path = [parent[sink]]
+            while path[-1] != start:
+                path.append(parent[path[-1]])
+            return path[::-1]
+        if cur in closed:
+            continue
+        closed.add(cur)
+        tc = goal_cost.get(cur)
+        if tc is not None and gc + tc < g.get(sink, math.inf):
+            g[sink] = gc + tc
+            parent[sink] = cur
+            heapq.heappush(heap, (gc + tc, gc + tc, sink))
+        r, c = cur
+        for dr, dc, w in _MOVES:
+            nr, nc = r + dr, c + dc
+            if not (0 <= nr < rows and 0 <= nc < cols) or blocked[nr][nc]:
+                continue
+            if dr and dc and (blocked[r][nc] or blocked[nr][c]):
+                continue
+            ng = gc + w
+            nxt = (nr, nc)
+            if ng < g.get(nxt, math.inf):
+                g[nxt] = ng
+                parent[nxt] = cur
+                heapq.heappush(heap, (ng + h(nxt), ng, nxt))
+    return None
+
+
+def viewpoint_goals(raw: OccupancyGrid, inflated: OccupancyGrid, target_xy: np.ndarray, cfg: ExpertConfig
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Goal cells (K, 2) [row, col] and their distances (K,) m: free on ``inflated``, in the distance
+    annulus, with a line of sight to the target on ``raw`` inflated by ``los_margin_m``."""
+    rows, cols = inflated.shape
+    rr, cc = np.nonzero(~inflated.occupied)
+    xy = np.stack([inflated.origin[0] + cc * inflated.resolution, inflated.origin[1] + rr * inflated.resolution], axis=1)
+    d = np.linalg.norm(xy - np.asarray(target_xy)[None], axis=1)
+    keep = (d >= cfg.d_min) & (d <= cfg.d_max)
+    rr, cc, xy, d = rr[keep], cc[keep], xy[keep], d[keep]
+    if len(d) == 0:
+        return np.zeros((0, 2), np.int64), np.zeros(0)
+    clear = raw.inflate(cfg.los_margin_m)
+    los = segments_free(clear.occupied, clear, xy, np.asarray(target_xy, float))
+    return np.stack([rr[los], cc[los]], axis=1), d[los]
+
+
+def plan_expert(raw: OccupancyGrid, start_xy: np.ndarray, target_xy: np.ndarray, cfg: ExpertConfig | None = None
+                ) -> ExpertPath | None:
+    """Expert path from ``start_xy`` to the best viewpoint of ``target_xy`` (world metres), or None.
+
+    ``raw`` is the obstacle grid (not inflated). The returned polyline is collision-free on the grid
+    inflated by ``drone_radius_m + clearance_m`` (every cell of every segment is free).
+    """
+    cfg = cfg or ExpertConfig()
+    inflated = raw.inflate(cfg.drone_radius_m + cfg.clearance_m)
+    start = inflated.world_to_cell(float(start_xy[0]), float(start_xy[1]))
+    if not inflated.in_bounds(*start) or inflated.occupied[start]:
+        return None
+    cells, dist = viewpoint_goals(raw, inflated, target_xy, cfg)
+    if len(cells) == 0:
+        return None
+    w = cfg.distance_weight / raw.resolution
+    goal_cost = {(int(r), int(c)): w * abs(float(d) - cfg.d_star) for (r, c), d in zip(cells, dist)}
+    centre = raw.world_to_cell(float(target_xy[0]), float(target_xy[1]))
+    path = astar_to_goal_set(inflated.occupied, start, goal_cost, centre, cfg.d_max / raw.resolution + 1.0)
+    if path is None:
+        return None
+    path = simplify(inflated.occupied, path)
+    pts = np.array([inflated.cell_to_world(r, c) for r, c in path], dtype=np.float64)
+    pts[0] = np.asarray(start_xy, float)  # exact start (within half a cell of its cell centre)
+    length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()) if len(pts) > 1 else 0.0
+    if not cfg.min_path_m <= length <= cfg.max_path_m:
+        return None
+    goal_d = float(np.linalg.norm(pts[-1] - np.asarray(target_xy, float)))
+    return ExpertPath(pts, goal_d, length)

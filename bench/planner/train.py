@@ -1,0 +1,308 @@
+"""Train the diffusion planner on a collected data set.
+
+AdamW, linear warm-up then cosine decay (per optimizer step), EMA of the weights (used for
+validation and stored as the inference weights), fixed index-based validation split, checkpoints
+(``last.pt`` resumable each epoch, ``best.pt`` by validation loss), ``history.json`` and ``loss.png``.
+Random horizontal flips (image, box cx -> 1 - cx, trajectory y -> -y) double the data: the task is
+mirror-symmetric. Blocking and CPU bound; ``threads`` caps torch's intra-op threads.
+
+CLI: ``python -m bench.planner.train --data DIR --out DIR [--nobox] [--epochs N] [--resume]``.
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import logging
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path as FsPath
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import torch
+
+from algorithms.planning.checkpoint import read_checkpoint, save_checkpoint
+from algorithms.planning.model import PlannerModelConfig, TrajectoryDiffusion, count_parameters
+from bench.planner.dataset import load_arrays
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training settings.
+
+    Attributes:
+        data: data set folder; out: run folder (checkpoints, history, plot).
+        model: architecture (``use_box=False`` trains the no-box ablation).
+        epochs, batch_size, lr, weight_decay, warmup_steps: optimisation (AdamW, cosine after warm-up).
+        max_steps: train for exactly this many optimizer steps, however many epochs that takes
+            (None = ``epochs`` decide).
+        val_every: validate / checkpoint every this many epochs (and after the last one).
+        ema_decay: EMA momentum cap (warm-up ``(1 + s) / (10 + s)`` below it).
+        flip: random horizontal flip augmentation.
+        train_limit / val_limit: use at most this many samples (None = all); for smoke runs.
+        threads: torch intra-op threads. seed: shuffling, noise. log_every: steps between progress lines.
+        resume: continue from ``out/last.pt`` when present.
+    """
+
+    data: str
+    out: str
+    model: PlannerModelConfig = field(default_factory=PlannerModelConfig)
+    epochs: int = 20
+    batch_size: int = 64
+    lr: float = 3e-4
+    weight_decay: float = 1e-4
+    warmup_steps: int = 300
+    max_steps: int | None = None
+    ema_decay: float = 0.999
+    flip: bool = True
+    train_limit: int | None = None
+    val_limit: int | None = 1000
+    threads: int = 2
+    seed: int = 0
+    log_every: int = 50
+    val_every: int = 1
+    resume: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "batch_size", "threads", "log_every", "val_every"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"TrainConfig.{name} must be a positive integer, got {v!r}")
+        if not self.lr > 0:
+            raise ValueError(f"TrainConfig.lr must be > 0, got {self.lr}")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError(f"TrainConfig.ema_decay must be in [0, 1), got {self.ema_decay}")
+        if self.warmup_steps < 0:
+            raise ValueError(f"TrainConfig.warmup_steps must be >= 0, got {self.warmup_steps}")
+
+
+class EMA:
+    """Exponential moving average of a model's floating-point state (parameters and buffers)."""
+
+    def __init__(self, model: torch.nn.Module, max_decay: float) -> None:
+        self.max_decay = max_decay
+        self.steps = 0
+        self.shadow = {k: v.detach().clone() for k, v in model.state_dict().items()}
+
+    def decay(self) -> float:
+        return min(self.max_decay, (1.0 + self.steps) / (10.0 + self.steps))
+
+    @torch.no_grad()
+    def update(self, model: torch.nn.Module) -> None:
+        d = self.decay()
+        for k, v in model.state_dict().items():
+            if v.dtype.is_floating_point:
+                self.shadow[k].mul_(d).add_(v.detach(), alpha=1.0 - d)
+            else:
+                self.shadow[k].copy_(v)
+        self.steps += 1
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"shadow": self.shadow, "steps": self.steps, "max_decay": self.max_decay}
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        self.shadow = {k: v.clone() for k, v in d["shadow"].items()}
+        self.steps = int(d["steps"])
+
+
+def lr_lambda(warmup: int, total: int) -> Callable[[int], float]:
+    """Multiplier: linear warm-up over ``warmup`` steps, then cosine to 0 at ``total``."""
+    def f(step: int) -> float:
+        if step < warmup:
+            return (step + 1) / warmup
+        return 0.5 * (1.0 + math.cos(math.pi * min(1.0, (step - warmup) / max(1, total - warmup))))
+    return f
+
+
+def _batch(arrays: dict[str, np.ndarray], idx: np.ndarray, flip: np.ndarray | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    img = arrays["image"][idx]
+    box = arrays["box"][idx].astype(np.float32).copy()
+    traj = arrays["traj"][idx].astype(np.float32).copy()
+    if flip is not None and flip.any():
+        img = img.copy()
+        img[flip] = img[flip][:, :, ::-1]
+        box[flip, 0] = 1.0 - box[flip, 0]
+        traj[flip, :, 1] = -traj[flip, :, 1]
+    return torch.from_numpy(np.ascontiguousarray(img)), torch.from_numpy(box), torch.from_numpy(traj)
+
+
+@torch.no_grad()
+def validation_loss(model: TrajectoryDiffusion, arrays: dict[str, np.ndarray], batch_size: int = 128, seed: int = 1234) -> float:
+    """Mean epsilon-MSE over ``arrays`` with fixed noise (comparable across calls)."""
+    model.eval()
+    gen = torch.Generator().manual_seed(seed)
+    n = len(arrays["index"])
+    total = 0.0
+    for s in range(0, n, batch_size):
+        idx = np.arange(s, min(n, s + batch_size))
+        img, box, traj = _batch(arrays, idx, None)
+        total += float(model.loss(img, box if model.config.use_box else None, traj, generator=gen)) * len(idx)
+    model.train()
+    return total / max(n, 1)
+
+
+@torch.no_grad()
+def validation_ade(model: TrajectoryDiffusion, arrays: dict[str, np.ndarray], limit: int = 256, seed: int = 0) -> float:
+    """Mean waypoint L2 error (m) of DDIM samples vs the expert on the first ``limit`` samples."""
+    model.eval()
+    idx = np.arange(min(limit, len(arrays["index"])))
+    if len(idx) == 0:
+        return float("nan")
+    img, box, traj = _batch(arrays, idx, None)
+    pred = model.sample(img, box if model.config.use_box else None, generator=torch.Generator().manual_seed(seed))
+    model.train()
+    return float(torch.linalg.norm(pred - traj, dim=-1).mean())
+
+
+def train(cfg: TrainConfig, progress: Callable[[str], None] = print) -> dict[str, Any]:
+    """Run training; returns the history dict (also in ``out/history.json``)."""
+    torch.set_num_threads(cfg.threads)
+    out = FsPath(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    tr = load_arrays(cfg.data, "train")
+    va = load_arrays(cfg.data, "val")
+    if cfg.train_limit is not None:
+        tr = {k: v[: cfg.train_limit] for k, v in tr.items()}
+    if cfg.val_limit is not None:
+        va = {k: v[: cfg.val_limit] for k, v in va.items()}
+    n = len(tr["index"])
+    if n == 0:
+        raise ValueError(f"no training samples in {cfg.data!r}")
+    if tr["traj"].shape[1] != cfg.model.horizon:
+        raise ValueError(f"data horizon {tr['traj'].shape[1]} != model horizon {cfg.model.horizon}")
+    torch.manual_seed(cfg.seed)
+    model = TrajectoryDiffusion(cfg.model)
+    model.train()
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    steps_per_epoch = max(1, n // cfg.batch_size) if n >= cfg.batch_size else 1
+    total = cfg.max_steps or cfg.epochs * steps_per_epoch
+    n_epochs = math.ceil(total / steps_per_epoch)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lr_lambda(min(cfg.warmup_steps, total // 10 + 1), total))
+    ema = EMA(model, cfg.ema_decay)
+    history: dict[str, Any] = {"config": {**asdict(cfg), "model": cfg.model.to_dict()}, "step": [], "loss": [],
+                               "val_step": [], "val_loss": [], "val_ade": [], "epoch_seconds": []}
+    step, start_epoch, best = 0, 0, math.inf
+    last = out / "last.pt"
+    if cfg.resume and last.exists():
+        blob = read_checkpoint(last)
+        ts = blob["train_state"]
+        model.load_state_dict(ts["raw_model"])
+        opt.load_state_dict(ts["optimizer"])
+        sched.load_state_dict(ts["lr_scheduler"])
+        ema.load_state_dict(ts["ema"])
+        step, start_epoch, best = int(ts["step"]), int(ts["epoch"]) + 1, float(ts["best"])
+        history = json.loads(ts["history_json"])
+        progress(f"train: resumed from {last} at epoch {start_epoch}, step {step}")
+    progress(f"train: {n} train / {len(va['index'])} val samples, {count_parameters(model) / 1e6:.2f} M params, "
+             f"use_box={cfg.model.use_box}, {total} steps planned")
+    t_start = time.monotonic()
+    run_loss = None
+    for epoch in range(start_epoch, n_epochs):
+        if step >= total:
+            break
+        t_ep = time.monotonic()
+        rng = np.random.default_rng([cfg.seed, epoch])
+        order = rng.permutation(n)
+        nb = steps_per_epoch
+        for b in range(nb):
+            if step >= total:
+                break
+            idx = order[b * cfg.batch_size:(b + 1) * cfg.batch_size] if n >= cfg.batch_size else order
+            flip = rng.random(len(idx)) < 0.5 if cfg.flip else None
+            img, box, traj = _batch(tr, np.sort(idx), flip)
+            loss = model.loss(img, box if cfg.model.use_box else None, traj)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+            opt.step()
+            sched.step()
+            ema.update(model)
+            step += 1
+            lv = loss.item()
+            run_loss = lv if run_loss is None else 0.95 * run_loss + 0.05 * lv
+            if step % cfg.log_every == 0 or step == total:
+                history["step"].append(step)
+                history["loss"].append(run_loss)
+                el = time.monotonic() - t_start
+                progress(f"epoch {epoch + 1}/{n_epochs} step {step}/{total} loss {run_loss:.4f} "
+                         f"lr {sched.get_last_lr()[0]:.2e} {step * cfg.batch_size / max(el, 1e-9):.0f} samples/s")
+        history["epoch_seconds"].append(time.monotonic() - t_ep)
+        if (epoch + 1) % cfg.val_every and step < total:
+            continue
+        # validate with the EMA weights
+        ema_model = copy.deepcopy(model)
+        ema_model.load_state_dict(ema.shadow)
+        vl = validation_loss(ema_model, va) if len(va["index"]) else float("nan")
+        vade = validation_ade(ema_model, va) if len(va["index"]) else float("nan")
+        history["val_step"].append(step)
+        history["val_loss"].append(vl)
+        history["val_ade"].append(vade)
+        progress(f"epoch {epoch + 1}: val loss {vl:.4f}  val ADE {vade:.3f} m  ({history['epoch_seconds'][-1]:.0f} s)")
+        meta = {"data": str(cfg.data), "epoch": epoch + 1, "step": step, "val_loss": vl, "val_ade_m": vade}
+        if vl < best or not math.isfinite(best):
+            best = vl if math.isfinite(vl) else best
+            save_checkpoint(out / "best.pt", model, weights=ema.shadow, meta=meta)
+        ts = {"raw_model": model.state_dict(), "optimizer": opt.state_dict(), "lr_scheduler": sched.state_dict(),
+              "ema": ema.state_dict(), "step": step, "epoch": epoch, "best": best, "history_json": json.dumps(history)}
+        save_checkpoint(last, model, weights=ema.shadow, train_state=ts, meta=meta)
+        (out / "history.json").write_text(json.dumps(history, indent=1))
+        try:
+            from bench.planner.plots import save_loss_figure
+            save_loss_figure(out / "loss.png", history["step"], history["loss"], history["val_step"], history["val_loss"])
+        except Exception as exc:  # a plot must never kill a long run
+            log.warning("loss plot failed: %s", exc)
+    progress(f"train: done, {step} steps in {time.monotonic() - t_start:.0f} s; best val loss {best:.4f} -> {out / 'best.pt'}")
+    return history
+
+
+def _ints(s: str) -> tuple[int, ...]:
+    return tuple(int(x) for x in s.split(",") if x)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="oavat planner train", description="Train the OA-VAT diffusion planner.")
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--nobox", action="store_true", help="train the no-box ablation")
+    ap.add_argument("--epochs", type=int, default=20)
+    ap.add_argument("--batch-size", type=int, default=64)
+    ap.add_argument("--lr", type=float, default=3e-4)
+    ap.add_argument("--max-steps", type=int, default=None)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--train-limit", type=int, default=None)
+    ap.add_argument("--val-limit", type=int, default=1000)
+    ap.add_argument("--log-every", type=int, default=50)
+    ap.add_argument("--no-flip", action="store_true")
+    ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--down-dims", type=_ints, default=None, help="e.g. 64,128,256")
+    ap.add_argument("--image-channels", type=_ints, default=None, help="e.g. 32,64,96,128")
+    ap.add_argument("--ddim-steps", type=int, default=None, help="default DDIM steps stored in the checkpoint")
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        mc = PlannerModelConfig(use_box=not args.nobox)
+        over = {k: v for k, v in (("down_dims", args.down_dims), ("image_channels", args.image_channels),
+                                  ("num_inference_steps", args.ddim_steps)) if v is not None}
+        mc = replace(mc, **over) if over else mc
+        cfg = TrainConfig(data=args.data, out=args.out, model=mc, epochs=args.epochs, batch_size=args.batch_size,
+                          lr=args.lr, max_steps=args.max_steps, threads=args.threads, seed=args.seed,
+                          train_limit=args.train_limit, val_limit=args.val_limit, log_every=args.log_every,
+                          flip=not args.no_flip, resume=args.resume)
+    except ValueError as exc:
+        print(f"oavat planner train: {exc}", file=sys.stderr)
+        return 2
+    train(cfg)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,99 @@
+"""Collector rules on real renders: occluded targets, A* paths clear of obstacles, format, seeding."""
+import math
+
+import numpy as np
+
+from algorithms.planning.camera import PinholeCamera
+from algorithms.planning.geometry import body_to_world, world_to_body
+from bench.planner.collect import CollectConfig, FIELDS, collect, is_textured, make_sample
+from bench.planner.dataset import load_arrays, read_manifest, split_of
+from bench.planner.expert import segments_free
+from bench.planner.scene import Layout, SceneConfig, layout_from_arrays, render_layout
+from sim.maps import MapSpec, Obstacle
+from sim.occupancy import OccupancyGrid
+from sim.people import Appearance
+
+APP = Appearance((0.8, 0.1, 0.1), (0.1, 0.1, 0.3), (0.9, 0.7, 0.6), (0.1, 0.1, 0.1))
+
+
+def _layout(obstacles):
+    spec = MapSpec("t", "t", -5, 5, -5, 5, tuple(obstacles), 0, wall_height=3.0, resolution=0.1)
+    return Layout(spec, "single", (-3.0, 0.0, 0.0), (1.5, 0.0, 0.0), APP, 0.0)
+
+
+def test_visible_fraction_measures_occlusion():
+    rng = np.random.default_rng(0)
+    cfg = SceneConfig()
+    open_room = render_layout(_layout([]), cfg, False, rng)
+    walled = render_layout(_layout([Obstacle(0.0, 0.0, 0.2, 1.5, 2.5, "wall")]), cfg, False, rng)
+    half = render_layout(_layout([Obstacle(0.0, -1.0, 0.2, 1.0, 2.5, "wall")]), cfg, False, rng)
+    assert open_room.silhouette_px > 200 and open_room.visible_fraction > 0.95
+    assert walled.silhouette_px == open_room.silhouette_px and walled.visible_fraction < 0.02
+    assert 0.2 < half.visible_fraction < 0.8  # the wall ends at the person's axis
+
+
+def test_collected_samples_follow_the_rules(small_dataset):
+    root, manifest = small_dataset
+    a = load_arrays(root, None, list(FIELDS))
+    n = len(a["index"])
+    assert n == 42 and sorted(a["index"]) == list(range(42))
+    assert a["image"].shape == (n, 120, 160, 3) and a["image"].dtype == np.uint8
+    assert a["traj"].shape == (n, 8, 2) and a["box"].shape == (n, 4)
+    assert set(a["structure"]) == {0, 1, 2}
+    assert a["textured"].sum() == sum(is_textured(i) for i in range(42))
+    assert np.all(a["visible_fraction"] <= 0.35)
+    for i in range(n):
+        raw = OccupancyGrid(a["grid"][i], manifest["grid"]["resolution"], tuple(map(float, a["grid_origin"][i])))
+        pose = a["tracker_pose"][i].astype(np.float64)
+        target = a["target_xy"][i].astype(np.float64)
+        # the target is really hidden: the ray to its axis crosses an obstacle on the grid
+        assert not segments_free(raw.occupied, raw, pose[None, :2], target)[0], i
+        # the expert trajectory avoids obstacles (drone radius) and ends seeing the target at ~2.5 m
+        world = body_to_world(np.vstack([np.zeros((1, 2)), a["traj"][i]]), pose)
+        infl = raw.inflate(0.15)
+        assert segments_free(infl.occupied, infl, world[:-1], world[1:]).all(), i
+        assert segments_free(raw.occupied, raw, world[-1:], target)[0], i
+        assert 2.0 - 1e-3 <= np.linalg.norm(world[-1] - target) <= 3.0 + 1e-3
+        # the box is where the target is: its centre column points at the target's bearing
+        b = world_to_body(target[None], pose)[0]
+        bearing = math.atan2(b[1], b[0])
+        cx_expected = 0.5 - math.tan(bearing) * PinholeCamera().focal_px / 160.0
+        assert abs(a["box"][i, 0] - cx_expected) < 0.05, i
+
+
+def test_stored_layout_re_renders_the_same_view(small_dataset):
+    root, manifest = small_dataset
+    a = load_arrays(root, None, list(FIELDS))
+    checked = 0
+    for i in np.flatnonzero(~a["textured"])[:6]:
+        layout = layout_from_arrays(a["room"][i], a["obstacles"][i], a["person"][i], a["tracker_pose"][i],
+                                    a["target_xy"][i], manifest["structures"][int(a["structure"][i])], 0.1)
+        obs = render_layout(layout, SceneConfig(), False, np.random.default_rng(0))
+        assert np.abs(obs.rgb.astype(int) - a["image"][i]).mean() < 1.0
+        assert abs(obs.visible_fraction - a["visible_fraction"][i]) < 0.03
+        # from the expert's end point, facing the target, it is in view
+        end = body_to_world(a["traj"][i][-1:], a["tracker_pose"][i].astype(np.float64))[0]
+        yaw = math.atan2(a["target_xy"][i][1] - end[1], a["target_xy"][i][0] - end[0])
+        seen = render_layout(layout, SceneConfig(), False, np.random.default_rng(0), pose=(end[0], end[1], yaw))
+        checked += seen.visible_fraction >= 0.5
+    assert checked >= 5
+
+
+def test_seeded_and_worker_independent(small_dataset, tmp_path):
+    root, _ = small_dataset
+    a = load_arrays(root, None, ["image", "traj", "box"])
+    again = make_sample(7, CollectConfig(samples=42, seed=5))
+    np.testing.assert_array_equal(again["image"], a["image"][7])
+    np.testing.assert_array_equal(again["traj"], a["traj"][7])
+    other = make_sample(7, CollectConfig(samples=42, seed=6))
+    assert not np.array_equal(other["image"], a["image"][7])
+    # two worker processes write the same bytes as one
+    collect(CollectConfig(samples=6, workers=2, shard_size=3, seed=5), tmp_path, progress=lambda s: None)
+    b = load_arrays(tmp_path, None, ["image", "traj"])
+    np.testing.assert_array_equal(b["image"], a["image"][:6])
+    assert read_manifest(tmp_path)["samples"] == 6
+
+
+def test_splits_are_disjoint():
+    s = split_of(np.arange(100))
+    assert (s == "val").sum() == 5 and (s == "test").sum() == 5 and (s == "train").sum() == 90

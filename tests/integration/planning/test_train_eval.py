@@ -1,0 +1,48 @@
+"""Tiny training runs (loss falls, resume continues) and the evaluation CLI's JSON output."""
+import json
+
+import numpy as np
+
+from algorithms.planning.model import PlannerModelConfig
+from algorithms.planning.planner import DiffusionPlanner
+from bench.planner import eval as planner_eval
+from bench.planner.train import TrainConfig, train
+
+TINY = PlannerModelConfig(down_dims=(32, 64), image_channels=(8, 16, 16, 16), step_embed_dim=32, image_embed_dim=64,
+                          box_embed_dim=32, num_inference_steps=4)
+
+
+def test_tiny_overfit_loss_falls(small_dataset, tmp_path):
+    root, _ = small_dataset
+    cfg = TrainConfig(data=str(root), out=str(tmp_path), model=TINY, epochs=1, max_steps=150, batch_size=16, val_every=1000,
+                      lr=2e-3, warmup_steps=10, train_limit=16, val_limit=4, log_every=10, flip=False, threads=1)
+    hist = train(cfg, progress=lambda s: None)
+    losses = hist["loss"]
+    assert len(losses) == 15
+    assert losses[-1] < 0.5 * losses[0], losses
+    assert (tmp_path / "best.pt").exists() and (tmp_path / "loss.png").stat().st_size > 1000
+
+
+def test_resume_and_eval_json(small_dataset, tmp_path, capsys):
+    root, _ = small_dataset
+    common = dict(data=str(root), model=TINY, batch_size=8, train_limit=16, val_limit=4, log_every=1, threads=1)
+    train(TrainConfig(out=str(tmp_path / "full"), epochs=1, **common), progress=lambda s: None)
+    hist = train(TrainConfig(out=str(tmp_path / "full"), epochs=2, resume=True, **common), progress=lambda s: None)
+    assert hist["step"] == [1, 2, 3, 4] and len(hist["val_loss"]) == 2  # epoch 2 continued from epoch 1
+    nobox = PlannerModelConfig(**{**TINY.to_dict(), "use_box": False})
+    train(TrainConfig(out=str(tmp_path / "nobox"), epochs=1, **{**common, "model": nobox}), progress=lambda s: None)
+    assert DiffusionPlanner.load(tmp_path / "nobox" / "best.pt").uses_box is False
+
+    rc = planner_eval.main(["--data", str(root), "--full", str(tmp_path / "full" / "best.pt"),
+                            "--nobox", str(tmp_path / "nobox" / "best.pt"), "--split", "train", "--limit", "12",
+                            "--plots", str(tmp_path / "plots"), "--render", "--json"])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for name in ("full", "nobox", "straight"):
+        assert set(res[name]) >= {"ade", "fde", "collision_rate", "visible_at_end"}
+        assert all(np.isfinite(res[name][k]) for k in ("ade", "fde", "collision_rate", "visible_at_end"))
+    assert res["expert"]["ade"] == 0.0 and res["expert"]["collision_rate"] == 0.0
+    assert res["expert"]["visible_at_end"] == 1.0
+    assert res["expert"]["visible_at_end_render"] >= 0.75  # grid line of sight mostly agrees with the renderer
+    assert res["latency_ms"] > 0
+    assert (tmp_path / "plots" / "paths.png").stat().st_size > 1000

@@ -1,0 +1,64 @@
+"""Checkpoint save/load round trip and clear errors for missing or corrupt files."""
+import pytest
+import torch
+
+from algorithms.planning.checkpoint import CheckpointError, load_checkpoint, read_checkpoint, save_checkpoint
+from algorithms.planning.model import PlannerModelConfig, TrajectoryDiffusion
+from algorithms.planning.planner import DiffusionPlanner
+
+TINY = PlannerModelConfig(down_dims=(16, 32), image_channels=(8, 8, 16, 16), step_embed_dim=16, image_embed_dim=32,
+                          box_embed_dim=16, num_inference_steps=4)
+
+
+def test_round_trip_same_outputs(tmp_path):
+    torch.manual_seed(0)
+    m = TrajectoryDiffusion(TINY).eval()
+    p = tmp_path / "ck.pt"
+    save_checkpoint(p, m, meta={"note": "x"})
+    m2, blob = load_checkpoint(p)
+    assert blob["config"] == TINY and blob["meta"] == {"note": "x"}
+    img = torch.randint(0, 256, (2, 120, 160, 3), dtype=torch.uint8)
+    box = torch.rand(2, 4)
+    a = m.sample(img, box, 4, torch.Generator().manual_seed(1))
+    b = m2.sample(img, box, 4, torch.Generator().manual_seed(1))
+    assert torch.equal(a, b)
+    assert DiffusionPlanner.load(p).num_steps == 4
+    # loadable with plain torch.load(weights_only=True): no pickled objects inside
+    assert isinstance(torch.load(p, weights_only=True), dict)
+
+
+def test_missing_checkpoint(tmp_path):
+    p = tmp_path / "nope.pt"
+    with pytest.raises(CheckpointError, match="does not exist") as ei:
+        DiffusionPlanner.load(p)
+    assert ei.value.path == str(p)
+
+
+def test_corrupt_checkpoint(tmp_path):
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"\x00not a checkpoint" * 10)
+    with pytest.raises(CheckpointError, match="garbage.pt") as ei:
+        load_checkpoint(garbage)
+    assert "torch.load" in ei.value.reason
+    good = tmp_path / "good.pt"
+    save_checkpoint(good, TrajectoryDiffusion(TINY))
+    trunc = tmp_path / "trunc.pt"
+    trunc.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    with pytest.raises(CheckpointError, match="trunc.pt"):
+        load_checkpoint(trunc)
+
+
+def test_wrong_content(tmp_path):
+    other = tmp_path / "other.pt"
+    torch.save({"weights": torch.zeros(3)}, other)
+    with pytest.raises(CheckpointError, match="not an oavat-planner checkpoint"):
+        read_checkpoint(other)
+    mismatch = tmp_path / "mismatch.pt"
+    save_checkpoint(mismatch, TrajectoryDiffusion(TINY))
+    blob = torch.load(mismatch, weights_only=True)
+    blob["model"].pop(next(iter(blob["model"])))
+    torch.save(blob, mismatch)
+    with pytest.raises(CheckpointError, match="weights do not match"):
+        load_checkpoint(mismatch)
+    with pytest.raises(CheckpointError, match="not a regular file"):
+        load_checkpoint(tmp_path)

@@ -1,0 +1,67 @@
+"""Model shapes, config validation and the no-box ablation."""
+import pytest
+import torch
+
+from algorithms.planning.model import PlannerModelConfig, TrajectoryDiffusion
+
+TINY = dict(down_dims=(16, 32), image_channels=(8, 8, 16, 16), step_embed_dim=16, image_embed_dim=32, box_embed_dim=16)
+
+
+def _inputs(b=3):
+    g = torch.Generator().manual_seed(0)
+    return torch.randint(0, 256, (b, 120, 160, 3), dtype=torch.uint8, generator=g), torch.rand(b, 4, generator=g)
+
+
+def test_forward_and_sample_shapes():
+    m = TrajectoryDiffusion(PlannerModelConfig(**TINY)).eval()
+    img, box = _inputs()
+    cond = m.encode(img, box)
+    assert cond.shape == (3, 32 + 16)
+    eps = m(torch.randn(3, 8, 2), torch.tensor([0, 5, 99]), cond)
+    assert eps.shape == (3, 8, 2)
+    out = m.sample(img, box, num_steps=4, generator=torch.Generator().manual_seed(1))
+    assert out.shape == (3, 8, 2) and torch.isfinite(out).all()
+    loss = m.loss(img, box, torch.randn(3, 8, 2))
+    assert loss.ndim == 0 and loss.item() > 0
+
+
+def test_sampling_is_seeded():
+    m = TrajectoryDiffusion(PlannerModelConfig(**TINY)).eval()
+    img, box = _inputs(1)
+    a = m.sample(img, box, 4, torch.Generator().manual_seed(7))
+    b = m.sample(img, box, 4, torch.Generator().manual_seed(7))
+    c = m.sample(img, box, 4, torch.Generator().manual_seed(8))
+    assert torch.equal(a, b) and not torch.equal(a, c)
+
+
+def test_nobox_variant_has_no_box_path():
+    m = TrajectoryDiffusion(PlannerModelConfig(use_box=False, **TINY)).eval()
+    assert m.box_encoder is None
+    img, box = _inputs(2)
+    assert m.encode(img, None).shape == (2, 32)
+    a = m.sample(img, None, 4, torch.Generator().manual_seed(3))
+    b = m.sample(img, box, 4, torch.Generator().manual_seed(3))
+    assert torch.equal(a, b)  # the box is ignored
+
+
+def test_full_model_needs_box_and_right_image():
+    m = TrajectoryDiffusion(PlannerModelConfig(**TINY))
+    img, box = _inputs(1)
+    with pytest.raises(ValueError, match="boxes"):
+        m.encode(img, None)
+    with pytest.raises(ValueError, match="images"):
+        m.encode(img[:, :60], box)
+
+
+@pytest.mark.parametrize("bad", [dict(horizon=6, down_dims=(16, 32, 64)), dict(traj_scale_m=0.0),
+                                 dict(num_inference_steps=0), dict(down_dims=(12, 32))])
+def test_config_validation(bad):
+    with pytest.raises(ValueError):
+        PlannerModelConfig(**{**TINY, **bad})
+
+
+def test_config_dict_round_trip():
+    c = PlannerModelConfig(use_box=False, **TINY)
+    assert PlannerModelConfig.from_dict(c.to_dict()) == c
+    with pytest.raises(ValueError, match="unknown"):
+        PlannerModelConfig.from_dict({**c.to_dict(), "bogus": 1})
