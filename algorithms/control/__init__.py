@@ -1,0 +1,1 @@
+"""Control: PID and the box-following velocity controller."""

@@ -1,0 +1,213 @@
+"""Instance descriptors ``Desc(.)`` (paper Eq. 2): image + candidates -> (N, D) features.
+
+Every backend returns float32 rows of unit L2 norm, so cosine similarity
+(Eq. 4) is a dot product. Where a candidate carries a mask, only the masked
+pixels contribute (masked global average pooling / masked histograms).
+
+Backends
+- :class:`HSVStripeDescriptor` (CPU default): per horizontal body stripe
+  (default head-torso / upper body / lower body), a joint hue-saturation
+  histogram of chromatic pixels plus a value histogram of achromatic ones
+  (black/white/grey clothes carry no reliable hue). Each stripe histogram is
+  normalised to sum 1 and square-rooted, so the cosine of two descriptors is the
+  mean Bhattacharyya coefficient of the stripes, in [0, 1]. ~0.1 ms/candidate.
+  It distinguishes instances by clothing colour layout; it does *not* model
+  texture or shape, so two people dressed alike are not separable.
+- :class:`Dinov3Descriptor`: official DINOv3 ViT (see ``dinov3.py``) on the
+  crop resized to ``input_size``, masked average of the patch tokens.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol, Sequence, runtime_checkable
+
+import cv2
+import numpy as np
+
+from algorithms.types import Candidate, validate_image, xywh_to_xyxy
+
+__all__ = ["Descriptor", "HSVStripeDescriptor", "HSVStripeConfig", "Dinov3Descriptor", "crop_candidate", "l2_normalize"]
+
+
+@runtime_checkable
+class Descriptor(Protocol):
+    """``describe(image_rgb (H,W,3) uint8, candidates) -> (N, dim) float32``, rows L2-normalised.
+
+    Blocking, CPU or GPU depending on the backend. Raises ValueError on an empty
+    crop (box outside the image) or a zero-area mask inside the box.
+    """
+
+    name: str
+    dim: int
+
+    def describe(self, image_rgb: np.ndarray, candidates: Sequence[Candidate]) -> np.ndarray: ...
+
+
+def l2_normalize(x: np.ndarray, axis: int = -1, eps: float = 1e-12) -> np.ndarray:
+    """Divide by the L2 norm along ``axis``; ValueError if a norm is ~0 (nothing to normalise)."""
+    x = np.asarray(x, dtype=np.float64)
+    n = np.linalg.norm(x, axis=axis, keepdims=True)
+    if np.any(n < eps):
+        raise ValueError("cannot L2-normalise a zero vector")
+    return x / n
+
+
+def crop_candidate(image_rgb: np.ndarray, cand: Candidate) -> tuple[np.ndarray, np.ndarray]:
+    """Integer crop of ``cand.box`` and the matching bool mask (all True without a mask).
+
+    Returns (crop (h, w, 3) uint8, mask (h, w) bool). ValueError if the crop is
+    empty or the mask has no pixel inside the box.
+    """
+    h_img, w_img = image_rgb.shape[:2]
+    x1, y1, x2, y2 = xywh_to_xyxy(cand.box)
+    ix1, iy1 = max(int(np.floor(x1)), 0), max(int(np.floor(y1)), 0)
+    ix2, iy2 = min(int(np.ceil(x2)), w_img), min(int(np.ceil(y2)), h_img)
+    if ix2 <= ix1 or iy2 <= iy1:
+        raise ValueError(f"empty crop: box {cand.box.tolist()} lies outside the {w_img}x{h_img} image")
+    crop = image_rgb[iy1:iy2, ix1:ix2]
+    if cand.mask is None:
+        mask = np.ones(crop.shape[:2], dtype=bool)
+    else:
+        if cand.mask.shape != (h_img, w_img):
+            raise ValueError(f"Candidate.mask shape {cand.mask.shape} != image shape {(h_img, w_img)}")
+        mask = cand.mask[iy1:iy2, ix1:ix2]
+        if not mask.any():
+            raise ValueError(f"zero-area mask inside box {cand.box.tolist()}")
+    return crop, mask
+
+
+@dataclass(frozen=True)
+class HSVStripeConfig:
+    """Stripe edges are fractions of the box height from the top; bins per channel."""
+
+    stripes: tuple[float, ...] = (0.0, 0.2, 0.55, 1.0)
+    h_bins: int = 12
+    s_bins: int = 3
+    cv_bins: int = 1   # value bins of chromatic pixels (beige vs khaki share hue and saturation)
+    v_bins: int = 6    # value bins of achromatic pixels
+    sat_min: int = 50  # OpenCV S in [0, 255]; below this a pixel counts as achromatic
+    val_min: int = 40  # very dark pixels are achromatic whatever their hue
+
+    def __post_init__(self) -> None:
+        s = self.stripes
+        if len(s) < 2 or s[0] != 0.0 or s[-1] != 1.0 or any(b <= a for a, b in zip(s, s[1:])):
+            raise ValueError(f"HSVStripeConfig.stripes must rise strictly from 0.0 to 1.0, got {s}")
+        for name in ("h_bins", "s_bins", "cv_bins", "v_bins"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"HSVStripeConfig.{name} must be >= 1, got {getattr(self, name)}")
+
+
+class HSVStripeDescriptor:
+    """Masked per-stripe colour histograms (see module docstring). CPU, ~0.1 ms per candidate."""
+
+    name = "hsv_stripes_v1"
+
+    def __init__(self, config: HSVStripeConfig | None = None) -> None:
+        self.config = config or HSVStripeConfig()
+        c = self.config
+        self._n_chrom = c.h_bins * c.s_bins * c.cv_bins
+        self._per_stripe = self._n_chrom + c.v_bins
+        self.dim = self._per_stripe * (len(c.stripes) - 1)
+
+    def _hist(self, hsv: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        c = self.config
+        h = hsv[..., 0][mask].astype(np.int32)
+        s = hsv[..., 1][mask].astype(np.int32)
+        v = hsv[..., 2][mask].astype(np.int32)
+        chrom = (s >= c.sat_min) & (v >= c.val_min)
+        hb = np.minimum(h * c.h_bins // 180, c.h_bins - 1)
+        sb = np.minimum((s - c.sat_min) * c.s_bins // max(256 - c.sat_min, 1), c.s_bins - 1)
+        vb = np.minimum(v * c.v_bins // 256, c.v_bins - 1)
+        cvb = np.minimum((v - c.val_min) * c.cv_bins // max(256 - c.val_min, 1), c.cv_bins - 1)
+        chrom_idx = (hb * c.s_bins + np.clip(sb, 0, None)) * c.cv_bins + np.clip(cvb, 0, None)
+        idx = np.where(chrom, chrom_idx, self._n_chrom + vb)
+        hist = np.bincount(idx, minlength=self._per_stripe).astype(np.float64)
+        total = hist.sum()
+        if total == 0:
+            return np.zeros(self._per_stripe)
+        return np.sqrt(hist / total)
+
+    def describe(self, image_rgb: np.ndarray, candidates: Sequence[Candidate]) -> np.ndarray:
+        validate_image(image_rgb)
+        out = np.zeros((len(candidates), self.dim), dtype=np.float32)
+        for i, cand in enumerate(candidates):
+            crop, mask = crop_candidate(image_rgb, cand)
+            hsv = cv2.cvtColor(np.ascontiguousarray(crop), cv2.COLOR_RGB2HSV)
+            hh = crop.shape[0]
+            parts = []
+            for a, b in zip(self.config.stripes, self.config.stripes[1:]):
+                r0, r1 = int(round(a * hh)), max(int(round(b * hh)), int(round(a * hh)) + 1)
+                r1 = min(r1, hh)
+                if r0 >= hh:
+                    parts.append(np.zeros(self._per_stripe))
+                    continue
+                parts.append(self._hist(hsv[r0:r1], mask[r0:r1]))
+            vec = np.concatenate(parts)
+            out[i] = l2_normalize(vec).astype(np.float32)  # mask non-empty => some stripe non-zero
+        return out
+
+
+_IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
+_IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
+
+
+class Dinov3Descriptor:
+    """DINOv3 patch tokens, masked-average-pooled per candidate.
+
+    ``weights``: local path of an official checkpoint (FileNotFoundError if absent)
+    or an already built :class:`~algorithms.perception.dinov3.DinoV3ViT`.
+    Each crop is resized to ``input_size`` x ``input_size`` (multiple of the
+    patch size; paper: 384), ImageNet-normalised; the mask is area-resized to the
+    patch grid and used as pooling weights. Blocking; batched over candidates.
+    """
+
+    def __init__(self, weights: str | Path | object, input_size: int = 224, device: str = "cpu",
+                 pooling: str = "masked_mean") -> None:
+        import torch  # local: keeps the CPU-default path free of torch start-up cost
+
+        from algorithms.perception.dinov3 import DinoV3ViT, load_dinov3
+
+        if pooling not in ("masked_mean", "cls"):
+            raise ValueError(f"pooling must be 'masked_mean' or 'cls', got {pooling!r}")
+        self._torch = torch
+        self.model = weights if isinstance(weights, DinoV3ViT) else load_dinov3(weights, device=device)
+        self.model.eval()
+        p = self.model.spec.patch_size
+        if input_size % p or input_size <= 0:
+            raise ValueError(f"input_size must be a positive multiple of {p}, got {input_size}")
+        self.input_size = input_size
+        self.device = device
+        self.pooling = pooling
+        self.dim = self.model.spec.embed_dim
+        self.name = f"dinov3_d{self.dim}_l{self.model.spec.depth}_{input_size}_{pooling}"
+
+    def describe(self, image_rgb: np.ndarray, candidates: Sequence[Candidate]) -> np.ndarray:
+        validate_image(image_rgb)
+        if not candidates:
+            return np.zeros((0, self.dim), dtype=np.float32)
+        torch = self._torch
+        s, p = self.input_size, self.model.spec.patch_size
+        g = s // p
+        imgs, weights = [], []
+        for cand in candidates:
+            crop, mask = crop_candidate(image_rgb, cand)
+            x = cv2.resize(crop, (s, s), interpolation=cv2.INTER_LINEAR).astype(np.float32) / 255.0
+            imgs.append(((x - _IMAGENET_MEAN) / _IMAGENET_STD).transpose(2, 0, 1))
+            wgt = cv2.resize(mask.astype(np.float32), (g, g), interpolation=cv2.INTER_AREA).reshape(-1)
+            if wgt.sum() <= 0:  # mask thinner than a patch: fall back to its nearest patches
+                wgt = cv2.resize(mask.astype(np.float32), (g, g), interpolation=cv2.INTER_NEAREST).reshape(-1)
+                if wgt.sum() <= 0:
+                    wgt = np.ones(g * g, dtype=np.float32)
+            weights.append(wgt)
+        with torch.inference_mode():
+            batch = torch.from_numpy(np.stack(imgs)).to(self.device)
+            cls, patches = self.model.forward_features(batch)
+            if self.pooling == "cls":
+                feats = cls
+            else:
+                w = torch.from_numpy(np.stack(weights)).to(self.device)
+                feats = (patches * w[:, :, None]).sum(1) / w.sum(1, keepdim=True)
+            feats = torch.nn.functional.normalize(feats.float(), dim=-1)
+        return feats.cpu().numpy().astype(np.float32)

@@ -1,0 +1,509 @@
+"""OA-VAT online loop (paper Algorithm 1) and the FAn-style baseline.
+
+Three separable stages, composed lock-step by :class:`OAVATPipeline` and usable
+one per process by the service:
+
+- :class:`DetectionStage` (Seg + Desc + Eq. 4 matching + Eq. 9 enhancement):
+  ``detect(image, aux) -> Detections``, ``match(...)``, ``enhance(...)``.
+- :class:`TrackingStage` (correlation-filter tracker + confidence-aware Kalman
+  + life-cycle state machine): ``acquire(image, box)``, ``track(image, dt)``,
+  ``coast(dt)``.
+- :class:`~algorithms.control.follow.FollowController` and an optional planner hook.
+
+Per step (one frame, blocking, CPU): DETECT -> full-frame matching; a match
+(S > eta_s, optionally a margin over the runner-up) initialises tracker and Kalman.
+TRACK -> tracker update, c_t; a drifted tracker (its box on no candidate while
+the prototype clearly matches an overlapping one) is re-initialised there; no
+candidate under the box for ``max_unassociated`` detector frames caps c_t;
+c_t >= eta_c: Kalman update + gated prototype enhancement; else PREDICT.
+PREDICT/PLAN -> Kalman coasts; re-detection near the predicted box, then the
+full frame; a match re-initialises tracker and Kalman (reset on re-acquisition).
+See algorithms/README.md for where and why this goes beyond the paper.
+Actions: TRACK and PREDICT follow the (filtered / predicted) box with the PID;
+PLAN calls ``planner(image, normalized predicted box)``; without a planner, or
+when it returns None, the drone hovers and yaws toward the predicted box.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from algorithms.control.follow import FollowConfig, FollowController
+from algorithms.perception.descriptor import Descriptor
+from algorithms.perception.ema import EMAConfig, PrototypeUpdater, UpdateDecision
+from algorithms.perception.matching import MatchResult, cosine_similarity, match_prototype
+from algorithms.perception.prototype import Prototype
+from algorithms.perception.segmenter import Segmenter
+from algorithms.tracking.kalman import ConfidenceKalman, KalmanConfig
+from algorithms.tracking.sot import DCFConfig, DCFTracker
+from algorithms.tracking.state_machine import Phase, StateMachineConfig, Transition, TrackStateMachine
+from algorithms.types import Candidate, iou_matrix, normalize_box, validate_image, xywh_to_xyxy
+
+__all__ = [
+    "PipelineConfig", "Detections", "DetectionStage", "TrackingStage", "TrackOutput", "StepResult",
+    "OAVATPipeline", "FanPipeline", "Planner", "AppearanceScorer", "PlanFollowHook",
+]
+
+log = logging.getLogger(__name__)
+
+Planner = Callable[[np.ndarray, np.ndarray], "np.ndarray | None"]
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Everything tunable; the ablation switches are ``ema.mode``, ``kalman.mode``,
+    ``augment`` (recorded; the prototype is built with/without flips by the caller)
+    and the planner passed to the pipeline."""
+
+    eta_s: float = 0.5
+    eta_c: float = 0.5
+    augment: bool = True
+    redetect_radius: float = 2.0  # local re-detection: centre within radius * box size of the prediction
+    detect_every: int = 1         # in TRACK, run Seg+Desc every k frames (EMA + appearance)
+    overlap_iou: float = 0.5      # tracker box <-> candidate association
+    yaw_only_gain: float = 1.0    # rad/s per unit horizontal error when hovering in PLAN
+    snap: bool = True             # re-initialise a drifted tracker on a clear prototype match
+    snap_min_iou: float = 0.1     # ... that still overlaps the tracker box (drift, not a jump)
+    max_unassociated: int = 5     # detector frames in a row with no candidate under the tracker box -> lost
+    redetect_min_margin: float = 0.0   # full-frame (re-)detection: best must beat the runner-up by this (0 = paper)
+    ema: EMAConfig = field(default_factory=EMAConfig)
+    kalman: KalmanConfig = field(default_factory=KalmanConfig)
+    tracker: DCFConfig = field(default_factory=DCFConfig)
+    state: StateMachineConfig = field(default_factory=StateMachineConfig)
+    follow: FollowConfig = field(default_factory=FollowConfig)
+
+    def __post_init__(self) -> None:
+        if not -1.0 <= self.eta_s <= 1.0:
+            raise ValueError(f"PipelineConfig.eta_s must be in [-1, 1], got {self.eta_s}")
+        if not 0.0 <= self.eta_c <= 1.0:
+            raise ValueError(f"PipelineConfig.eta_c must be in [0, 1], got {self.eta_c}")
+        if not 0.0 <= self.redetect_min_margin <= 2.0:
+            raise ValueError(f"PipelineConfig.redetect_min_margin must be in [0, 2], got {self.redetect_min_margin}")
+        if self.max_unassociated < 1:
+            raise ValueError(f"PipelineConfig.max_unassociated must be >= 1, got {self.max_unassociated}")
+        if self.detect_every < 1:
+            raise ValueError(f"PipelineConfig.detect_every must be >= 1, got {self.detect_every}")
+        if not (self.redetect_radius > 0 and math.isfinite(self.redetect_radius)):
+            raise ValueError(f"PipelineConfig.redetect_radius must be > 0, got {self.redetect_radius}")
+        if not 0.0 <= self.snap_min_iou <= 1.0:
+            raise ValueError(f"PipelineConfig.snap_min_iou must be in [0, 1], got {self.snap_min_iou}")
+        if not 0.0 < self.overlap_iou <= 1.0:
+            raise ValueError(f"PipelineConfig.overlap_iou must be in (0, 1], got {self.overlap_iou}")
+        if self.kalman.eta_c != self.eta_c:
+            object.__setattr__(self, "kalman", _replace(self.kalman, eta_c=self.eta_c))
+
+
+def _replace(cfg: Any, **kw: Any) -> Any:
+    import dataclasses
+    return dataclasses.replace(cfg, **kw)
+
+
+@dataclass
+class Detections:
+    """Candidates of one frame and their features (N, D) float32 (unit rows)."""
+
+    candidates: list[Candidate]
+    features: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.candidates)
+
+    @property
+    def boxes(self) -> np.ndarray:
+        return np.stack([c.box for c in self.candidates]) if self.candidates else np.zeros((0, 4))
+
+
+class DetectionStage:
+    """Seg + Desc + prototype matching + online enhancement. Owns the online prototype."""
+
+    def __init__(self, segmenter: Segmenter, descriptor: Descriptor, prototype: Prototype,
+                 eta_s: float = 0.5, ema: EMAConfig | None = None) -> None:
+        if prototype.descriptor_name != descriptor.name:
+            raise ValueError(f"prototype was built with descriptor {prototype.descriptor_name!r}, "
+                             f"not {descriptor.name!r}")
+        if prototype.dim != descriptor.dim:
+            raise ValueError(f"prototype dim {prototype.dim} != descriptor dim {descriptor.dim}")
+        self.segmenter, self.descriptor, self.eta_s = segmenter, descriptor, eta_s
+        self.updater = PrototypeUpdater(prototype.vector, ema)
+
+    @property
+    def prototype(self) -> np.ndarray:
+        return self.updater.vector
+
+    def detect(self, image: np.ndarray, aux: Any = None) -> Detections:
+        """Segment and describe every candidate (blocking: the two model calls)."""
+        cands = self.segmenter.segment(image, aux)
+        valid: list[Candidate] = []
+        feats = []
+        for c in cands:
+            try:
+                feats.append(self.descriptor.describe(image, [c])[0])
+                valid.append(c)
+            except ValueError as exc:  # candidate fully outside / empty mask: skip, not fatal
+                log.debug("dropping candidate %s: %s", c.box.tolist(), exc)
+        f = np.stack(feats).astype(np.float32) if feats else np.zeros((0, self.descriptor.dim), np.float32)
+        return Detections(valid, f)
+
+    def match(self, det: Detections, near: np.ndarray | None = None, radius: float = 2.0,
+              local_only: bool = False) -> MatchResult:
+        """Eq. 4 over ``det``; with ``near`` (a predicted box) candidates whose centre lies
+        within ``radius`` box sizes are tried first, then (unless ``local_only``) the whole
+        frame. ``margin``: best minus runner-up among the candidates considered."""
+        if len(det) == 0:
+            return MatchResult(None, np.zeros(0), float("nan"))
+        res = match_prototype(self.prototype, det.features, self.eta_s)
+        if near is not None and res.index is not None:
+            size = math.sqrt(max(near[2] * near[3], 1.0))
+            d = np.linalg.norm(det.boxes[:, :2] - near[:2], axis=1)
+            local = np.nonzero(d <= radius * size)[0]
+            if local.size:
+                order = local[np.argsort(-res.scores[local])]
+                j = int(order[0])
+                if res.scores[j] > self.eta_s:
+                    runner = float(res.scores[order[1]]) if order.size > 1 else -np.inf
+                    return MatchResult(j, res.scores, float(res.scores[j] - runner))
+            if local_only:
+                return MatchResult(None, res.scores, float("nan"))
+        return res
+
+    def target_feature(self, image: np.ndarray, det: Detections | None, box: np.ndarray,
+                       overlap_iou: float) -> tuple[np.ndarray, int | None]:
+        """Feature of the tracked ``box``: the associated candidate's (masked) one when a
+        candidate has IoU >= overlap_iou, else the descriptor of the raw box."""
+        if det is not None and len(det):
+            ious = iou_matrix(box, det.boxes)[0]
+            j = int(np.argmax(ious))
+            if ious[j] >= overlap_iou:
+                return det.features[j], j
+        return self.descriptor.describe(image, [Candidate(box)])[0], None
+
+    def similarity(self, feature: np.ndarray) -> float:
+        return float(cosine_similarity(self.prototype, feature[None])[0])
+
+    def enhance(self, feature: np.ndarray, det: Detections | None, box: np.ndarray,
+                target_index: int | None) -> UpdateDecision:
+        """Gated Eq. 9 with the frame's other candidates as distractors / occluders."""
+        distractor, overlap = None, 0.0
+        if det is not None and len(det):
+            others = [i for i in range(len(det)) if i != target_index]
+            if others:
+                s = cosine_similarity(self.prototype, det.features[others])
+                distractor = float(s.max())
+                overlap = _max_cover(box, det.boxes[others])
+        return self.updater.propose(feature, distractor, overlap)
+
+
+def _max_cover(box: np.ndarray, others: np.ndarray) -> float:
+    """Largest fraction of ``box``'s area covered by one of ``others`` (M, 4)."""
+    a = xywh_to_xyxy(box)
+    o = xywh_to_xyxy(others)
+    iw = np.clip(np.minimum(a[2], o[:, 2]) - np.maximum(a[0], o[:, 0]), 0, None)
+    ih = np.clip(np.minimum(a[3], o[:, 3]) - np.maximum(a[1], o[:, 1]), 0, None)
+    return float((iw * ih).max() / (box[2] * box[3]))
+
+
+class PlanFollowHook:
+    """PLAN-phase hook that plans once and then follows the path (duck-typed, no import of
+    ``algorithms.planning``): ``planner.plan(image, box_norm) -> path`` and
+    ``follower.reset(path)`` / ``follower.step(dt) -> action`` / ``follower.done``.
+
+    The pipeline passes ``dt`` (``accepts_dt``) and calls :meth:`reset` when PLAN ends.
+    Re-plans when the follower is done and the target is still lost.
+    """
+
+    accepts_dt = True
+
+    def __init__(self, planner: Any, follower: Any) -> None:
+        self.planner, self.follower = planner, follower
+        self._active = False
+        self.n_plans = 0
+
+    def reset(self) -> None:
+        self._active = False
+
+    def __call__(self, image: np.ndarray, box_norm: np.ndarray, dt: float = 1.0 / 30.0) -> np.ndarray | None:
+        if not self._active or self.follower.done:
+            self.follower.reset(self.planner.plan(image, box_norm))
+            self._active = True
+            self.n_plans += 1
+            if self.follower.done:   # degenerate path (goal at the start)
+                return None
+        return np.asarray(self.follower.step(max(dt, 1e-3)), dtype=np.float64)
+
+
+class AppearanceScorer:
+    """Tracker ``appearance`` callback for a tracking worker that does not own the
+    DetectionStage: Eq. 4 similarity of the raw tracked box to the latest prototype
+    (pushed with :meth:`set_prototype`, e.g. received from the detection worker).
+    Returns None (PSR-only confidence) until a prototype is set."""
+
+    def __init__(self, descriptor: Descriptor, prototype: np.ndarray | None = None) -> None:
+        self.descriptor = descriptor
+        self._proto = None if prototype is None else np.asarray(prototype, np.float32).reshape(-1)
+
+    def set_prototype(self, vector: np.ndarray) -> None:
+        v = np.asarray(vector, np.float32).reshape(-1)
+        if v.shape != (self.descriptor.dim,):
+            raise ValueError(f"prototype dim {v.shape} != descriptor dim {self.descriptor.dim}")
+        self._proto = v
+
+    def __call__(self, image: np.ndarray, box: np.ndarray) -> float | None:
+        if self._proto is None:
+            return None
+        try:
+            f = self.descriptor.describe(image, [Candidate(box)])[0]
+        except ValueError:
+            return 0.0  # box left the image: nothing of the target to see
+        return float(cosine_similarity(self._proto, f[None])[0])
+
+
+@dataclass(frozen=True)
+class TrackOutput:
+    box: np.ndarray | None           # tracker measurement z_t (None when not run)
+    confidence: float
+    filtered_box: np.ndarray | None  # Kalman estimate after this step
+
+
+class TrackingStage:
+    """Tracker T + confidence-aware Kalman filter. No knowledge of the prototype except
+    through the ``appearance`` callback given to the tracker."""
+
+    def __init__(self, tracker: DCFConfig | None = None, kalman: KalmanConfig | None = None) -> None:
+        self.tracker = DCFTracker(tracker)
+        self.kalman = ConfidenceKalman(kalman)
+
+    def acquire(self, image: np.ndarray, box: np.ndarray) -> None:
+        """(Re-)initialise tracker and Kalman on ``box`` (reset on re-acquisition)."""
+        self.tracker.init(image, box)
+        self.kalman.reset(box)
+
+    def track(self, image: np.ndarray, dt: float) -> TrackOutput:
+        """Kalman predict(dt), tracker update; Kalman update if c_t >= eta_c."""
+        self.kalman.predict(dt)
+        z, c = self.tracker.update(image)
+        self.kalman.update(z, c)  # refuses itself below eta_c
+        return TrackOutput(z, c, self.kalman.box)
+
+    def measure(self, image: np.ndarray, dt: float) -> tuple[np.ndarray, float]:
+        """Kalman predict(dt) and tracker update, *without* the Kalman correction."""
+        self.kalman.predict(dt)
+        return self.tracker.update(image)
+
+    def correct(self, z: np.ndarray, c: float) -> bool:
+        """Kalman update with measurement ``z`` (refused below eta_c)."""
+        return self.kalman.update(z, c)
+
+    def snap(self, image: np.ndarray, box: np.ndarray) -> None:
+        """Re-initialise only the tracker on ``box`` (drift correction; Kalman keeps its velocity)."""
+        self.tracker.init(image, box)
+
+    def coast(self, dt: float) -> np.ndarray | None:
+        """Prediction only (target not observed)."""
+        return self.kalman.predict(dt)
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """One pipeline step. ``box``: target box [cx, cy, w, h] px when observed (TRACK),
+    else None; ``predicted_box``: Kalman box (None before the first detection);
+    ``action``: (4,) per CONVENTIONS.md; ``events``: phase transitions of this step."""
+
+    phase: Phase
+    box: np.ndarray | None
+    confidence: float
+    action: np.ndarray
+    events: list[Transition]
+    predicted_box: np.ndarray | None
+    similarity: float | None = None
+    ema: UpdateDecision | None = None
+    n_candidates: int = 0
+    snapped: bool = False          # the tracker was re-initialised on a matched candidate (drift)
+
+
+class OAVATPipeline:
+    """Lock-step OA-VAT: ``step(image_rgb, stamp, aux=None) -> StepResult``.
+
+    ``stamp``: monotonic seconds of the frame (dt = difference to the previous
+    step; ValueError if it goes backwards). Blocking, CPU; cost dominated by the
+    segmenter and the descriptor.
+    """
+
+    def __init__(self, config: PipelineConfig, prototype: Prototype, segmenter: Segmenter,
+                 descriptor: Descriptor, planner: Planner | None = None) -> None:
+        self.config = config
+        self.detection = DetectionStage(segmenter, descriptor, prototype, config.eta_s, config.ema)
+        self.tracking = TrackingStage(config.tracker, config.kalman)
+        self.tracking.tracker.appearance = self._appearance
+        self.state = TrackStateMachine(config.state)
+        self.controller = FollowController(config.follow)
+        self.planner = planner
+        self._last_stamp: float | None = None
+        self._frame_det: Detections | None = None
+        self._frame_sim: float | None = None
+        self._n = 0
+        self._unassociated = 0
+
+    @property
+    def phase(self) -> Phase:
+        return self.state.phase
+
+    def _appearance(self, image: np.ndarray, box: np.ndarray) -> float:
+        feat, _ = self.detection.target_feature(image, self._frame_det, box, self.config.overlap_iou)
+        self._frame_sim = self.detection.similarity(feat)
+        return self._frame_sim
+
+    def step(self, image_rgb: np.ndarray, stamp: float, aux: Any = None) -> StepResult:
+        validate_image(image_rgb)
+        stamp = float(stamp)
+        if not math.isfinite(stamp):
+            raise ValueError(f"stamp must be finite, got {stamp!r}")
+        if self._last_stamp is not None and stamp < self._last_stamp:
+            raise ValueError(f"stamp went backwards: {stamp} < {self._last_stamp}")
+        dt = 0.0 if self._last_stamp is None else stamp - self._last_stamp
+        self._last_stamp = stamp
+        self._n += 1
+        cfg = self.config
+        phase = self.state.phase
+        det: Detections | None = None
+        if phase != Phase.TRACK or (self._n % cfg.detect_every == 0):
+            det = self.detection.detect(image_rgb, aux)
+        self._frame_det, self._frame_sim = det, None
+        events: list[Transition] = []
+        box_out, conf, sim, ema = None, 0.0, None, None
+
+        snapped = False
+        if phase == Phase.TRACK:
+            z, conf = self.tracking.measure(image_rgb, dt)
+            sim = self._frame_sim
+            if cfg.snap and det is not None and len(det) and iou_matrix(z, det.boxes)[0].max() < cfg.overlap_iou:
+                # the tracker box sits on no candidate: if the prototype clearly matches one
+                # nearby, the correlation filter drifted -> re-initialise it there
+                res = self.detection.match(det, near=z, radius=cfg.redetect_radius, local_only=True)
+                ok = res.index is not None and iou_matrix(z, det.boxes[res.index])[0, 0] >= cfg.snap_min_iou
+                if ok:  # clear winner over *every* other candidate of the frame, not just the local ones
+                    others = np.delete(res.scores, res.index)
+                    ok = others.size == 0 or res.scores[res.index] - others.max() >= cfg.ema.min_margin
+                if ok:
+                    z = det.candidates[res.index].box.copy()
+                    sim = float(res.scores[res.index])
+                    t = cfg.tracker
+                    conf = float(np.clip((sim - t.sim_low) / (t.sim_high - t.sim_low), 0.0, 1.0))
+                    self.tracking.snap(image_rgb, z)
+                    snapped = True
+            j = None
+            if det is not None:
+                ious = iou_matrix(z, det.boxes)[0] if len(det) else np.zeros(0)
+                j = int(np.argmax(ious)) if ious.size and ious.max() >= cfg.overlap_iou else None
+                self._unassociated = 0 if j is not None else self._unassociated + 1
+                if self._unassociated >= cfg.max_unassociated:
+                    # the segmenter has not seen an instance under the tracker box for a while:
+                    # the filter is locked on background (a pole, a wall) however sharp its peak
+                    conf = min(conf, 0.5 * cfg.eta_c)
+            confident = conf >= cfg.eta_c
+            if confident:
+                self.tracking.correct(z, conf)
+                if j is not None:   # gated: enhance only from a segmented instance, never a raw box
+                    ema = self.detection.enhance(det.features[j], det, z, j)
+                elif det is not None and cfg.ema.gated:
+                    ema = UpdateDecision(False, "no_candidate", float("nan"))
+                else:               # the paper's rule: the tracker crop, whatever it is
+                    feat, _ = self.detection.target_feature(image_rgb, None, z, cfg.overlap_iou)
+                    ema = self.detection.enhance(feat, det, z, None)
+                box_out = self.tracking.kalman.box
+            events += self.state.step(confident=confident)
+        else:
+            predicted = self.tracking.coast(dt) if self.tracking.kalman.initialized else None
+            res = None
+            if det is not None and len(det):
+                if predicted is not None:   # near the Kalman prediction first ...
+                    res = self.detection.match(det, near=predicted, radius=cfg.redetect_radius, local_only=True)
+                if res is None or res.index is None:   # ... then the full frame, only if unambiguous
+                    res = self.detection.match(det)
+                    if res.index is not None and res.margin < cfg.redetect_min_margin:
+                        res = MatchResult(None, res.scores, res.margin)
+            if res is not None and res.index is not None:
+                cand = det.candidates[res.index]
+                self.tracking.acquire(image_rgb, cand.box)
+                self._unassociated = 0
+                box_out, sim = cand.box.copy(), float(res.scores[res.index])
+                conf = 1.0
+            events += self.state.step(matched=box_out is not None)
+            if self.state.phase == Phase.DETECT and phase != Phase.DETECT:
+                self.tracking.kalman.clear()  # gave up: forget the stale prediction
+        if phase == Phase.PLAN and self.state.phase != Phase.PLAN and hasattr(self.planner, "reset"):
+            self.planner.reset()   # PLAN ended (re-acquired / gave up): the next PLAN plans afresh
+        predicted_box = self.tracking.kalman.box
+        action = self._act(image_rgb, box_out, predicted_box, dt)
+        return StepResult(self.state.phase, box_out, conf, action, events, predicted_box, sim, ema,
+                          0 if det is None else len(det), snapped)
+
+    def _act(self, image: np.ndarray, box: np.ndarray | None, predicted: np.ndarray | None,
+             dt: float) -> np.ndarray:
+        h, w = image.shape[:2]
+        phase = self.state.phase
+        if phase == Phase.TRACK and box is not None:
+            return self.controller.act(box, (w, h), dt)
+        if phase == Phase.PREDICT and predicted is not None:
+            return self.controller.act(predicted, (w, h), dt)
+        if phase == Phase.PLAN and predicted is not None:
+            if self.planner is not None:
+                nbox = normalize_box(predicted, w, h)
+                a = self.planner(image, nbox, dt=dt) if getattr(self.planner, "accepts_dt", False) \
+                    else self.planner(image, nbox)
+                if a is not None:
+                    a = np.asarray(a, dtype=np.float64)
+                    if a.shape != (4,) or not np.all(np.isfinite(a)):
+                        raise ValueError(f"planner must return a finite (4,) action, got {a!r}")
+                    return a
+            self.controller.reset()
+            ex = float(np.clip((predicted[0] - w / 2) / (w / 2), -1, 1))
+            return np.array([0.0, 0.0, 0.0, self.config.yaw_only_gain * ex])
+        return self.controller.act(None, (w, h), dt)
+
+
+class FanPipeline:
+    """Follow-Anything-style baseline: category detection + PID, no instance identity.
+
+    Follows the candidate overlapping the previous target box best (IoU >= 0.3),
+    otherwise the largest candidate (ties: the most central). Hovers when none.
+    """
+
+    def __init__(self, segmenter: Segmenter, follow: FollowConfig | None = None) -> None:
+        self.segmenter = segmenter
+        self.controller = FollowController(follow)
+        self._prev: np.ndarray | None = None
+        self._last_stamp: float | None = None
+
+    def step(self, image_rgb: np.ndarray, stamp: float, aux: Any = None) -> StepResult:
+        validate_image(image_rgb)
+        stamp = float(stamp)
+        dt = 0.0 if self._last_stamp is None else max(stamp - self._last_stamp, 0.0)
+        self._last_stamp = stamp
+        h, w = image_rgb.shape[:2]
+        cands = self.segmenter.segment(image_rgb, aux)
+        box = self.select(cands, self._prev, (w, h))
+        self._prev = box
+        phase = Phase.TRACK if box is not None else Phase.DETECT
+        return StepResult(phase, box, 1.0 if box is not None else 0.0, self.controller.act(box, (w, h), dt), [],
+                          box, None, None, len(cands))
+
+    @staticmethod
+    def select(cands: Sequence[Candidate], prev: np.ndarray | None, size: tuple[int, int]) -> np.ndarray | None:
+        if not cands:
+            return None
+        boxes = np.stack([c.box for c in cands])
+        if prev is not None:
+            ious = iou_matrix(prev, boxes)[0]
+            j = int(np.argmax(ious))
+            if ious[j] >= 0.3:
+                return boxes[j].copy()
+        w, h = size
+        area = boxes[:, 2] * boxes[:, 3]
+        centrality = -np.hypot(boxes[:, 0] - w / 2, boxes[:, 1] - h / 2)
+        j = int(np.lexsort((centrality, area))[-1])
+        return boxes[j].copy()

@@ -1,0 +1,1 @@
+"""Tracking: correlation-filter SOT, confidence-aware Kalman filter, life-cycle state machine."""

@@ -1,0 +1,161 @@
+"""Shared value types and box helpers for the pure algorithm code.
+
+Boxes follow docs/CONVENTIONS.md: ``numpy.ndarray`` shape (4,), float64,
+``[cx, cy, w, h]`` in pixels of the image they refer to.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = [
+    "Candidate",
+    "validate_box",
+    "validate_image",
+    "xywh_to_xyxy",
+    "xyxy_to_xywh",
+    "iou",
+    "iou_matrix",
+    "clip_box",
+    "box_from_mask",
+    "normalize_box",
+    "denormalize_box",
+]
+
+
+def validate_box(box: object, name: str = "box") -> np.ndarray:
+    """Return ``box`` as a float64 (4,) array; raise ValueError if malformed.
+
+    Raises ValueError naming ``name`` and the value when the shape is not (4,),
+    any element is NaN/inf, or the width/height are not strictly positive.
+    """
+    arr = np.asarray(box, dtype=np.float64)
+    if arr.shape != (4,):
+        raise ValueError(f"{name} must have shape (4,) [cx, cy, w, h], got shape {arr.shape}: {box!r}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    if arr[2] <= 0.0 or arr[3] <= 0.0:
+        raise ValueError(f"{name} width and height must be > 0, got w={arr[2]}, h={arr[3]}")
+    return arr.copy()
+
+
+def validate_image(image: object, name: str = "image_rgb") -> np.ndarray:
+    """Check an RGB frame: ndarray (H, W, 3) uint8 with H, W >= 1. Returns it unchanged."""
+    if not isinstance(image, np.ndarray):
+        raise ValueError(f"{name} must be a numpy.ndarray, got {type(image).__name__}")
+    if image.ndim != 3 or image.shape[2] != 3 or image.shape[0] < 1 or image.shape[1] < 1:
+        raise ValueError(f"{name} must have shape (H, W, 3), got {image.shape}")
+    if image.dtype != np.uint8:
+        raise ValueError(f"{name} must be uint8, got {image.dtype}")
+    return image
+
+
+def xywh_to_xyxy(box: np.ndarray) -> np.ndarray:
+    """[cx, cy, w, h] -> [x1, y1, x2, y2] (float64, pixels). Works on (4,) or (N, 4)."""
+    b = np.asarray(box, dtype=np.float64)
+    out = np.empty_like(b)
+    out[..., 0] = b[..., 0] - b[..., 2] / 2.0
+    out[..., 1] = b[..., 1] - b[..., 3] / 2.0
+    out[..., 2] = b[..., 0] + b[..., 2] / 2.0
+    out[..., 3] = b[..., 1] + b[..., 3] / 2.0
+    return out
+
+
+def xyxy_to_xywh(box: np.ndarray) -> np.ndarray:
+    """[x1, y1, x2, y2] -> [cx, cy, w, h] (float64, pixels). Works on (4,) or (N, 4)."""
+    b = np.asarray(box, dtype=np.float64)
+    out = np.empty_like(b)
+    out[..., 0] = (b[..., 0] + b[..., 2]) / 2.0
+    out[..., 1] = (b[..., 1] + b[..., 3]) / 2.0
+    out[..., 2] = b[..., 2] - b[..., 0]
+    out[..., 3] = b[..., 3] - b[..., 1]
+    return out
+
+
+def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Pairwise IoU of boxes ``a`` (N, 4) and ``b`` (M, 4), both [cx, cy, w, h]. Returns (N, M)."""
+    a = np.atleast_2d(np.asarray(a, dtype=np.float64))
+    b = np.atleast_2d(np.asarray(b, dtype=np.float64))
+    ax, bx = xywh_to_xyxy(a), xywh_to_xyxy(b)
+    x1 = np.maximum(ax[:, None, 0], bx[None, :, 0])
+    y1 = np.maximum(ax[:, None, 1], bx[None, :, 1])
+    x2 = np.minimum(ax[:, None, 2], bx[None, :, 2])
+    y2 = np.minimum(ax[:, None, 3], bx[None, :, 3])
+    inter = np.clip(x2 - x1, 0, None) * np.clip(y2 - y1, 0, None)
+    area_a = a[:, 2] * a[:, 3]
+    area_b = b[:, 2] * b[:, 3]
+    union = area_a[:, None] + area_b[None, :] - inter
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.where(union > 0, inter / union, 0.0)
+    return out
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    """IoU of two [cx, cy, w, h] boxes, in [0, 1]."""
+    return float(iou_matrix(a, b)[0, 0])
+
+
+def clip_box(box: np.ndarray, width: int, height: int, min_size: float = 1.0) -> np.ndarray:
+    """Clip a [cx, cy, w, h] box to the image ``width`` x ``height`` (pixels).
+
+    The result keeps at least ``min_size`` pixels per side, so a box fully outside
+    the image collapses onto the nearest border instead of becoming empty.
+    """
+    x1, y1, x2, y2 = xywh_to_xyxy(np.asarray(box, dtype=np.float64))
+    x1 = float(np.clip(x1, 0.0, width - min_size))
+    y1 = float(np.clip(y1, 0.0, height - min_size))
+    x2 = float(np.clip(x2, x1 + min_size, width))
+    y2 = float(np.clip(y2, y1 + min_size, height))
+    return xyxy_to_xywh(np.array([x1, y1, x2, y2]))
+
+
+def box_from_mask(mask: np.ndarray) -> np.ndarray:
+    """Tight [cx, cy, w, h] box (pixel edges) of a boolean mask; ValueError if the mask is empty."""
+    m = np.asarray(mask, dtype=bool)
+    if m.ndim != 2:
+        raise ValueError(f"mask must be 2-D (H, W), got shape {m.shape}")
+    ys, xs = np.nonzero(m)
+    if xs.size == 0:
+        raise ValueError("mask has zero area (no True pixel)")
+    x1, x2 = float(xs.min()), float(xs.max()) + 1.0
+    y1, y2 = float(ys.min()), float(ys.max()) + 1.0
+    return xyxy_to_xywh(np.array([x1, y1, x2, y2]))
+
+
+def normalize_box(box: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Pixel [cx, cy, w, h] -> normalized by (W, H, W, H)."""
+    return np.asarray(box, dtype=np.float64) / np.array([width, height, width, height], dtype=np.float64)
+
+
+def denormalize_box(box: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Normalized [cx, cy, w, h] -> pixels."""
+    return np.asarray(box, dtype=np.float64) * np.array([width, height, width, height], dtype=np.float64)
+
+
+@dataclass
+class Candidate:
+    """One category-level detection.
+
+    box: (4,) float64 [cx, cy, w, h] px. mask: bool (H, W) of the full frame, or None.
+    score: detector confidence in [0, 1] (category level, says nothing about identity).
+    """
+
+    box: np.ndarray
+    mask: np.ndarray | None = None
+    score: float = 1.0
+    label: int = -1
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.box = validate_box(self.box, "Candidate.box")
+        if self.mask is not None:
+            m = np.asarray(self.mask)
+            if m.ndim != 2:
+                raise ValueError(f"Candidate.mask must be 2-D (H, W), got shape {m.shape}")
+            self.mask = m.astype(bool, copy=False)
+        s = float(self.score)
+        if not np.isfinite(s):
+            raise ValueError(f"Candidate.score must be finite, got {self.score}")
+        self.score = s

@@ -1,0 +1,252 @@
+"""End-to-end lock-step pipeline on synthetic sequences (label-image segmenter + HSV descriptor)."""
+
+import numpy as np
+import pytest
+
+from algo_synth import make_sequence, person
+from algorithms.perception.descriptor import HSVStripeDescriptor
+from algorithms.perception.ema import EMAConfig
+from algorithms.perception.prototype import Prototype, build_prototype
+from algorithms.perception.segmenter import LabelImageSegmenter
+from algorithms.pipeline import DetectionStage, FanPipeline, OAVATPipeline, PipelineConfig
+from algorithms.tracking.kalman import KalmanConfig
+from algorithms.tracking.state_machine import Phase, StateMachineConfig
+from algorithms.types import iou
+
+SEG, DESC = LabelImageSegmenter(), HSVStripeDescriptor()
+
+
+@pytest.fixture(scope="module")
+def occl():
+    return make_sequence(110, occlude=(50, 70), distractor=True)
+
+
+@pytest.fixture(scope="module")
+def cross():
+    return make_sequence(110, distractor=True)   # the distractor walks in front of the target (~frame 60-68)
+
+
+def proto_of(seq, augment=True):
+    return build_prototype(seq.reference, SEG, DESC, aux=seq.reference_labels, augment=augment)
+
+
+def run(p, seq, every=None):
+    out = []
+    for i, (f, lab) in enumerate(zip(seq.frames, seq.labels)):
+        r = p.step(f, i / 30.0, lab)
+        out.append(r)
+        if every is not None:
+            every(i, r)
+    return out
+
+
+def on_target(results, seq):
+    return np.array([r.box is not None and iou(r.box, seq.boxes[i]) > 0.5 for i, r in enumerate(results)])
+
+
+def on_distractor(results, seq):
+    return np.array([r.box is not None and iou(r.box, seq.distractor_boxes[i]) > 0.3
+                     and iou(r.box, seq.distractor_boxes[i]) > iou(r.box, seq.boxes[i])
+                     for i, r in enumerate(results)])
+
+
+def test_occlusion_cycle(occl):
+    planner_calls = []
+
+    def planner(image, nbox):
+        planner_calls.append(nbox.copy())
+        return np.array([0.1, 0.2, 0.0, 0.0])
+
+    cfg = PipelineConfig(state=StateMachineConfig(plan_after=8))
+    res = run(OAVATPipeline(cfg, proto_of(occl), SEG, DESC, planner=planner), occl)
+    phases = [r.phase for r in res]
+    reasons = [e.reason for r in res for e in r.events]
+    assert reasons == ["detected", "low_confidence", "lost_too_long", "reacquired"]
+    assert phases[0] == Phase.TRACK and phases[-1] == Phase.TRACK
+    lost = [i for i, p in enumerate(phases) if p != Phase.TRACK]
+    assert 49 <= lost[0] <= 52 and 69 <= lost[-1] <= 72          # wall frames 50..69
+    vis = np.array(occl.visible) > 0.9
+    tracked = on_target(res, occl)
+    assert tracked[vis].mean() > 0.95
+    assert not on_distractor(res, occl).any()
+    # in PLAN the planner got the predicted box, normalised, and its action was used
+    plan_res = [r for r in res if r.phase == Phase.PLAN]
+    assert len(plan_res) == len(planner_calls) > 0
+    assert all(0 < b[0] < 1.2 and 0 < b[3] < 1 for b in planner_calls)
+    assert all(np.allclose(r.action, [0.1, 0.2, 0, 0]) for r in plan_res)
+    # the prediction coasted forward (target walks right) while occluded
+    pred = [r.predicted_box[0] for r in res if r.phase != Phase.TRACK]
+    assert pred[-1] > pred[0]
+    # the prototype was enhanced on visible frames and never while the wall hid the target
+    assert any(r.ema is not None and r.ema.applied for r in res)
+    assert all(r.ema is None for r in res if r.phase != Phase.TRACK)
+
+
+def test_no_planner_hovers_and_yaws(occl):
+    res = run(OAVATPipeline(PipelineConfig(state=StateMachineConfig(plan_after=5)), proto_of(occl), SEG, DESC),
+              occl)
+    plan = [r for r in res if r.phase == Phase.PLAN]
+    assert plan and all(r.action[0] == r.action[1] == r.action[2] == 0 for r in plan)
+    assert all(np.sign(r.action[3]) == np.sign(r.predicted_box[0] - 160) for r in plan)
+
+
+def test_crossing_distractor_oavat_vs_fan(cross):
+    oavat = run(OAVATPipeline(PipelineConfig(), proto_of(cross), SEG, DESC), cross)
+    fan = run(FanPipeline(SEG), cross)
+    after = slice(75, 110)   # after the crossing
+    assert on_target(oavat, cross)[after].all()
+    assert not on_distractor(oavat, cross).any()
+    # the category-level baseline hops onto the distractor that walked in front of it
+    assert on_distractor(fan, cross)[after].mean() > 0.9
+    # gating: while the distractor covers the target, no update is accepted
+    refused = [r.ema.reason for r in oavat[58:68] if r.ema is not None and not r.ema.applied]
+    assert refused and set(refused) <= {"occluded", "low_margin", "low_similarity"}
+
+
+def test_ablation_switches(occl):
+    proto = proto_of(occl)
+    frozen = OAVATPipeline(PipelineConfig(ema=EMAConfig(mode="none")), proto, SEG, DESC)
+    run(frozen, occl)
+    np.testing.assert_array_equal(frozen.detection.prototype, proto.vector)
+    for mode in ("none", "linear"):
+        p = OAVATPipeline(PipelineConfig(kalman=KalmanConfig(mode=mode)), proto, SEG, DESC)
+        res = run(p, occl)
+        assert on_target(res, occl)[:45].mean() > 0.9
+    nk = OAVATPipeline(PipelineConfig(kalman=KalmanConfig(mode="none")), proto, SEG, DESC)
+    res = run(nk, occl)
+    pred = [r.predicted_box[0] for r in res if r.phase == Phase.PREDICT]
+    assert pred and max(pred) == min(pred)          # no motion model: the box stays put
+    assert not np.allclose(proto_of(occl, augment=False).vector, proto.vector)
+
+
+def test_larger_distractor_fan_follows_it_oavat_does_not():
+    seq = make_sequence(3)
+    frame, labels = seq.frames[0].copy(), seq.labels[0].copy()
+    big, mask = person(40, 110, (40, 170, 60), (90, 80, 60), seed=5)   # a closer look-alike
+    frame[60:170, 220:260][mask] = big[mask]
+    labels[60:170, 220:260][mask] = 7
+    big_box = np.array([240.0, 115.0, 40.0, 110.0])
+    fan, oa = FanPipeline(SEG), OAVATPipeline(PipelineConfig(), proto_of(seq), SEG, DESC)
+    for t in (0.0, 1 / 30):   # first step has dt = 0: the PIDs hold 0
+        res_fan, res_oa = fan.step(frame, t, labels), oa.step(frame, t, labels)
+    assert iou(res_oa.box, seq.boxes[0]) > 0.8
+    assert iou(res_fan.box, big_box) > 0.8
+    assert res_fan.action[3] > 0 > res_oa.action[3]   # fan turns right to the look-alike, OA-VAT left
+
+
+def test_pipeline_input_errors(occl):
+    p = OAVATPipeline(PipelineConfig(), proto_of(occl), SEG, DESC)
+    p.step(occl.frames[0], 1.0, occl.labels[0])
+    with pytest.raises(ValueError, match="backwards"):
+        p.step(occl.frames[1], 0.5, occl.labels[1])
+    bad = Prototype(np.ones(DESC.dim), "dinov3_x")
+    with pytest.raises(ValueError, match="descriptor"):
+        OAVATPipeline(PipelineConfig(), bad, SEG, DESC)
+    with pytest.raises(ValueError, match="eta_c"):
+        PipelineConfig(eta_c=1.5)
+
+
+def test_detection_stage_alone(occl):
+    stage = DetectionStage(SEG, DESC, proto_of(occl))
+    det = stage.detect(occl.frames[10], occl.labels[10])
+    assert len(det) == 2 and det.features.shape == (2, DESC.dim)
+    m = stage.match(det)
+    assert iou(det.candidates[m.index].box, occl.boxes[10]) > 0.8
+
+
+def test_split_tracking_worker_with_appearance_scorer(occl):
+    """The tracking stage alone (as in a separate worker), fed the prototype from outside."""
+    from algorithms.pipeline import AppearanceScorer, TrackingStage
+    proto = proto_of(occl)
+    stage = TrackingStage()
+    scorer = AppearanceScorer(DESC)
+    stage.tracker.appearance = scorer
+    stage.acquire(occl.frames[0], occl.boxes[0])
+    out = stage.track(occl.frames[1], 1 / 30)
+    assert out.confidence > 0.8 and scorer(occl.frames[1], out.box) is None   # PSR only so far
+    scorer.set_prototype(proto.vector)
+    confs = [stage.track(occl.frames[i], 1 / 30).confidence for i in range(2, 56)]
+    assert min(confs[:45]) > 0.5 and max(confs[-3:]) < 0.5
+    ahead = stage.kalman.extrapolate(0.1)
+    assert ahead is not None and ahead[0] > stage.kalman.box[0]       # still moving right
+    with pytest.raises(ValueError):
+        scorer.set_prototype(np.ones(3))
+
+
+def test_tracker_on_an_undetected_thing_is_declared_lost(occl):
+    """Frames unchanged but the segmenter stops seeing the target (e.g. the filter sits on a
+    pole): after max_unassociated frames the pipeline stops trusting the sharp PSR."""
+    p = OAVATPipeline(PipelineConfig(max_unassociated=4), proto_of(occl), SEG, DESC)
+    res = [p.step(occl.frames[i], i / 30, occl.labels[i]) for i in range(10)]
+    assert all(r.phase == Phase.TRACK for r in res)
+    empty = np.zeros_like(occl.labels[0])
+    res = [p.step(occl.frames[i], i / 30, empty) for i in range(10, 20)]
+    phases = [r.phase for r in res]
+    assert phases[:3] == [Phase.TRACK] * 3 and phases[3] == Phase.PREDICT
+    assert [r.ema.reason for r in res[:3]] == ["no_candidate"] * 3   # never enhanced from a raw box
+    assert res[0].confidence > 0.5                                   # the filter itself was still sure
+
+
+def test_ambiguous_full_frame_detection_waits(occl):
+    """Two instances that look the same: no full-frame acquisition (margin < redetect_min_margin)."""
+    seq = make_sequence(2)
+    frame, labels = seq.frames[0].copy(), seq.labels[0].copy()
+    sprite, mask = person(24, 64, (200, 40, 40), (40, 50, 160), seed=1)   # the target's twin
+    frame[80:144, 240:264][mask] = sprite[mask]
+    labels[80:144, 240:264][mask] = 9
+    r = OAVATPipeline(PipelineConfig(redetect_min_margin=0.05), proto_of(seq), SEG, DESC).step(frame, 0.0, labels)
+    assert r.phase == Phase.DETECT and r.box is None
+    r = OAVATPipeline(PipelineConfig(), proto_of(seq), SEG, DESC).step(frame, 0.0, labels)   # paper: best > eta_s
+    assert r.phase == Phase.TRACK
+
+
+def test_detect_every_skips_the_segmenter_in_track(occl):
+    p = OAVATPipeline(PipelineConfig(detect_every=3), proto_of(occl), SEG, DESC)
+    res = run(p, occl)
+    counts = [r.n_candidates for r in res[1:40]]
+    assert 0 in counts and 2 in counts                       # skipped and detection frames
+    assert on_target(res, occl)[:45].mean() > 0.9
+
+
+def test_plan_follow_hook_plans_once_per_plan_phase(occl):
+    from algorithms.pipeline import PlanFollowHook
+
+    class FakePlanner:
+        def __init__(self):
+            self.boxes = []
+
+        def plan(self, image, box_norm):
+            self.boxes.append(box_norm.copy())
+            return np.array([[1.0, 0.0], [2.0, 0.0]])
+
+    class FakeFollower:
+        def __init__(self):
+            self.done, self.steps, self.dts = True, 0, []
+
+        def reset(self, path):
+            self.done, self.steps = False, 0
+
+        def step(self, dt):
+            self.dts.append(dt)
+            self.steps += 1
+            self.done = self.steps >= 100
+            return np.array([0.5, 0.0, 0.0, 0.1])
+
+    planner, follower = FakePlanner(), FakeFollower()
+    hook = PlanFollowHook(planner, follower)
+    res = run(OAVATPipeline(PipelineConfig(state=StateMachineConfig(plan_after=5)), proto_of(occl), SEG, DESC,
+                            planner=hook), occl)
+    plan = [r for r in res if r.phase == Phase.PLAN]
+    assert plan and hook.n_plans == 1 and len(planner.boxes) == 1
+    assert all(np.allclose(r.action, [0.5, 0, 0, 0.1]) for r in plan)
+    assert follower.dts and all(abs(d - 1 / 30) < 1e-9 for d in follower.dts)   # the frame dt, not wall time
+    assert not hook._active                                                      # reset when PLAN ended
+
+
+def test_motion_model_keeps_the_prediction_on_the_hidden_target(occl):
+    """Predicted-box centre error while the wall hides the target (frames 50-69)."""
+    proto, err = proto_of(occl), {}
+    for mode in ("confidence", "none"):
+        res = run(OAVATPipeline(PipelineConfig(kalman=KalmanConfig(mode=mode)), proto, SEG, DESC), occl)
+        err[mode] = np.mean([abs(res[i].predicted_box[0] - occl.boxes[i][0]) for i in range(50, 70)])
+    assert err["confidence"] < 5.0 < 10.0 < err["none"]   # measured ~1.5 px vs ~18 px
