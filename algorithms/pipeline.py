@@ -46,7 +46,7 @@ from algorithms.types import Candidate, iou_matrix, normalize_box, validate_imag
 
 __all__ = [
     "PipelineConfig", "Detections", "DetectionStage", "TrackingStage", "TrackOutput", "StepResult",
-    "OAVATPipeline", "FanPipeline", "Planner", "AppearanceScorer", "PlanFollowHook",
+    "OAVATPipeline", "FanPipeline", "Planner", "AppearanceScorer",
 ]
 
 log = logging.getLogger(__name__)
@@ -205,35 +205,6 @@ def _max_cover(box: np.ndarray, others: np.ndarray) -> float:
     iw = np.clip(np.minimum(a[2], o[:, 2]) - np.maximum(a[0], o[:, 0]), 0, None)
     ih = np.clip(np.minimum(a[3], o[:, 3]) - np.maximum(a[1], o[:, 1]), 0, None)
     return float((iw * ih).max() / (box[2] * box[3]))
-
-
-class PlanFollowHook:
-    """PLAN-phase hook that plans once and then follows the path (duck-typed, no import of
-    ``algorithms.planning``): ``planner.plan(image, box_norm) -> path`` and
-    ``follower.reset(path)`` / ``follower.step(dt) -> action`` / ``follower.done``.
-
-    The pipeline passes ``dt`` (``accepts_dt``) and calls :meth:`reset` when PLAN ends.
-    Re-plans when the follower is done and the target is still lost.
-    """
-
-    accepts_dt = True
-
-    def __init__(self, planner: Any, follower: Any) -> None:
-        self.planner, self.follower = planner, follower
-        self._active = False
-        self.n_plans = 0
-
-    def reset(self) -> None:
-        self._active = False
-
-    def __call__(self, image: np.ndarray, box_norm: np.ndarray, dt: float = 1.0 / 30.0) -> np.ndarray | None:
-        if not self._active or self.follower.done:
-            self.follower.reset(self.planner.plan(image, box_norm))
-            self._active = True
-            self.n_plans += 1
-            if self.follower.done:   # degenerate path (goal at the start)
-                return None
-        return np.asarray(self.follower.step(max(dt, 1e-3)), dtype=np.float64)
 
 
 class AppearanceScorer:

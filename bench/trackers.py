@@ -116,10 +116,7 @@ class _OAVAT:
         self.pipe = OAVATPipeline(cfg, proto, LabelImageSegmenter(), desc, planner=self.hook)
 
     def act(self, obs, info) -> np.ndarray:
-        res = self.pipe.step(obs.rgb, obs.stamp, aux=obs.labels)
-        if self.hook is not None:
-            self.hook.observe_phase(res.phase.value)
-        return res.action
+        return self.pipe.step(obs.rgb, obs.stamp, aux=obs.labels).action
 
 
 TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {

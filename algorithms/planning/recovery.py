@@ -5,9 +5,9 @@
 (receding horizon), give up after `max_plans` plans in one loss and hover.
 
 `RecoveryController` is the pipeline's planner hook for lock-step runs (`OAVATPipeline(...,
-planner=hook)`): `hook(image, box_norm) -> action`, plans with a `Planner` and follows the path
-with the pure-pursuit `PathFollower`, integrating its own commands over the fixed step `dt`.
-Call `observe_phase(phase)` after every pipeline step so a new loss starts a new schedule.
+planner=hook)`): `hook(image, box_norm, dt) -> action`, plans with a `Planner` and follows the
+path with the pure-pursuit `PathFollower`, integrating its own commands over the frame's `dt`.
+The pipeline calls `reset()` when the PLAN phase ends, so a new loss starts a new schedule.
 """
 from __future__ import annotations
 
@@ -56,6 +56,8 @@ class PlanSchedule:
 class RecoveryController:
     """Planner + path follower as one lock-step hook. Blocking: a plan costs ~10-40 ms (CPU)."""
 
+    accepts_dt = True  # the pipeline passes the frame's dt
+
     def __init__(self, planner: Planner, dt: float = 0.1, schedule: Optional[PlanSchedule] = None,
                  follower: Optional[FollowerConfig] = None, seed: int = 0) -> None:
         if not dt > 0:
@@ -74,13 +76,12 @@ class RecoveryController:
         from algorithms.planning.planner import DiffusionPlanner
         return cls(DiffusionPlanner.load(path, num_steps=num_steps), dt=dt, **kw)
 
-    def observe_phase(self, phase: str) -> None:
-        """Tell the hook the pipeline's phase after a step; leaving PLAN ends the loss."""
-        if phase != "plan":
-            self.schedule.reset()
-            self._active = False
+    def reset(self) -> None:
+        """The PLAN phase ended (re-acquired or gave up): the next loss plans afresh."""
+        self.schedule.reset()
+        self._active = False
 
-    def __call__(self, image_rgb: np.ndarray, box_norm: np.ndarray) -> Optional[np.ndarray]:
+    def __call__(self, image_rgb: np.ndarray, box_norm: np.ndarray, dt: Optional[float] = None) -> np.ndarray:
         decision = self.schedule.tick()
         if decision == "plan":
             self._seed += 1
@@ -92,7 +93,7 @@ class RecoveryController:
             self._active = False
         if not self._active:
             return np.zeros(4)  # gave up: hover
-        action = self.follower.step(self.dt)
+        action = self.follower.step(self.dt if dt is None or dt <= 0 else dt)
         if self.follower.done:
             return np.zeros(4)  # at the end of the path: wait there for the next plan
         return action

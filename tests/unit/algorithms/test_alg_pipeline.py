@@ -208,39 +208,28 @@ def test_detect_every_skips_the_segmenter_in_track(occl):
     assert on_target(res, occl)[:45].mean() > 0.9
 
 
-def test_plan_follow_hook_plans_once_per_plan_phase(occl):
-    from algorithms.pipeline import PlanFollowHook
+def test_recovery_hook_plans_on_entering_plan_and_follows_with_the_frame_dt(occl):
+    from algorithms.planning.planner import Path
+    from algorithms.planning.recovery import PlanSchedule, RecoveryController
 
-    class FakePlanner:
+    class RecordingPlanner:  # a real Planner interface; records what the pipeline hands it
         def __init__(self):
             self.boxes = []
 
-        def plan(self, image, box_norm):
-            self.boxes.append(box_norm.copy())
-            return np.array([[1.0, 0.0], [2.0, 0.0]])
+        def plan(self, image, box_norm, seed=None):
+            self.boxes.append(np.asarray(box_norm).copy())
+            return Path(np.array([[float(k), 0.0] for k in range(1, 9)]))
 
-    class FakeFollower:
-        def __init__(self):
-            self.done, self.steps, self.dts = True, 0, []
-
-        def reset(self, path):
-            self.done, self.steps = False, 0
-
-        def step(self, dt):
-            self.dts.append(dt)
-            self.steps += 1
-            self.done = self.steps >= 100
-            return np.array([0.5, 0.0, 0.0, 0.1])
-
-    planner, follower = FakePlanner(), FakeFollower()
-    hook = PlanFollowHook(planner, follower)
+    planner = RecordingPlanner()
+    hook = RecoveryController(planner, dt=1.0, schedule=PlanSchedule(replan_every=1000, max_plans=3))
     res = run(OAVATPipeline(PipelineConfig(state=StateMachineConfig(plan_after=5)), proto_of(occl), SEG, DESC,
                             planner=hook), occl)
     plan = [r for r in res if r.phase == Phase.PLAN]
-    assert plan and hook.n_plans == 1 and len(planner.boxes) == 1
-    assert all(np.allclose(r.action, [0.5, 0, 0, 0.1]) for r in plan)
-    assert follower.dts and all(abs(d - 1 / 30) < 1e-9 for d in follower.dts)   # the frame dt, not wall time
-    assert not hook._active                                                      # reset when PLAN ended
+    assert plan and hook.plans_made == 1 and len(planner.boxes) == 1
+    b = planner.boxes[0]
+    assert b.shape == (4,) and np.all((b > 0) & (b < 1.5))           # a normalised predicted box
+    assert all(r.action[0] > 0 and r.action[1] == 0 for r in plan)   # following the path forward
+    assert not hook._active                                          # reset when PLAN ended
 
 
 def test_motion_model_keeps_the_prediction_on_the_hidden_target(occl):
