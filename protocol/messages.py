@@ -156,6 +156,7 @@ class Telemetry(_Base, tag="telemetry"):
     battery: int = -1
     workers: dict[str, str] = {}
     dropped: dict[str, int] = {}
+    events: list[str] = []  # tracking phase transitions since the previous telemetry message
 
 
 class OperatorRequest(_Base, tag="op_request"):

@@ -96,6 +96,7 @@ class GroundStation:
             "health": MessageDecoder(Health), "op": MessageDecoder(OperatorRequest),
         }
         self._stop_event: Optional[asyncio.Event] = None
+        self._events: deque[str] = deque(maxlen=64)
 
     # -- life cycle ------------------------------------------------------------------------------
     async def start(self) -> None:
@@ -114,7 +115,7 @@ class GroundStation:
                                             priority=zenoh.Priority.REAL_TIME, express=True)
         self._entities += [
             self._frame_pub, self._labels_pub, self._cmd_pub,
-            s.declare_subscriber(k.track_state, self._from_zenoh("track", self.merger.on_track)),
+            s.declare_subscriber(k.track_state, self._from_zenoh("track", self._on_track)),
             s.declare_subscriber(k.plan_path, self._from_zenoh("plan", self.merger.on_plan)),
             s.declare_subscriber(k.health_all, self._from_zenoh("health", self._on_health)),
             s.liveliness().declare_subscriber(k.alive_all, self._on_liveliness, history=True),
@@ -277,6 +278,12 @@ class GroundStation:
                 self.loop.call_soon_threadsafe(handler, msg)
         return callback
 
+    def _on_track(self, state: TrackState) -> None:
+        self.merger.on_track(state)
+        for event in state.events:
+            self._events.append(f"frame {state.frame_seq}: {event}")
+            log.info("tracking: %s (frame %d)", event, state.frame_seq)
+
     def _on_health(self, health: Health) -> None:
         self.worker_health[health.worker] = (health, self.clock())
         if self.supervisor is not None:
@@ -429,8 +436,8 @@ class GroundStation:
             latency_p50_ms=percentile(lat, 50), latency_p99_ms=percentile(lat, 99),
             battery=self.vehicle.battery(),
             workers=self._worker_states(),
-            dropped={n: d.total for n, d in self._decoders.items()}, stamp=self.clock(),
-            frame_seq=self._seq)
+            dropped={n: d.total for n, d in self._decoders.items()}, events=list(self._events),
+            stamp=self.clock(), frame_seq=self._seq)
 
     def _worker_states(self) -> dict[str, str]:
         """Supervised workers by their state; others (remote) by the age of their last health."""
@@ -448,6 +455,7 @@ class GroundStation:
             await asyncio.sleep(period)
             assert self.session is not None
             tel = self.telemetry()
+            self._events.clear()
             self.session.put(self.keys.telemetry, encode(tel))
             if self.clock() >= next_log:  # a periodic summary instead of a line per frame
                 next_log = self.clock() + 10.0
