@@ -3,7 +3,6 @@ definitions on hand-computed cases, and the error paths."""
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import cv2
@@ -14,7 +13,9 @@ from bench.eval_video import (car_frame, forward_frame, horizontal_action, main,
                               vertical_frame)
 from bench.evalvideo.data import SequenceError, parse_gt_file, parse_gt_line
 
-from vtest_synth import make_sequence, needs_vtest, write_gt, write_images, write_video
+from bench.evalvideo.synth import VTEST, have_vtest, make_sequence, write_gt, write_images, write_video
+
+needs_vtest = pytest.mark.skipif(not have_vtest(), reason=f"{VTEST} missing: apt-get install -y opencv-doc")
 
 N = 24
 SIZE = (640, 480)
@@ -182,7 +183,9 @@ def test_video_file_with_gt_and_reference_image(datasets, capsys, tmp_path):
 @needs_vtest
 def test_gt_noisy_is_labelled_diagnostic_and_follows_gt(datasets, capsys):
     root, _, _ = datasets
-    res, cap = _run([str(root / "dtb" / "Walker1"), "--segmenter", "gt-noisy", "--distractors", "2"], capsys)
+    # a folder of sequences is expanded (here: dtb/ holds Walker1)
+    res, cap = _run([str(root / "dtb"), "--segmenter", "gt-noisy", "--distractors", "2"], capsys)
+    assert list(res["sequences"]) == ["Walker1"]
     assert res["config"]["diagnostic"] is True and res["config"]["distractors"] == 2
     assert "DIAGNOSTIC" in cap.out and "DIAGNOSTIC" in cap.err
     s = res["sequences"]["Walker1"]

@@ -13,7 +13,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import pytest
 
 VTEST = Path("/usr/share/doc/opencv-doc/examples/data/vtest.avi")
 _CROP_NATIVE = (500, 160, 29, 73)     # x, y, w, h of the walker in frame 0 (native px), from SSDLite + a look
@@ -25,7 +24,6 @@ def have_vtest() -> bool:
     return VTEST.is_file()
 
 
-needs_vtest = pytest.mark.skipif(not have_vtest(), reason=f"{VTEST} missing: apt-get install -y opencv-doc")
 
 
 def _read_frames(start: int, n: int) -> list[np.ndarray]:
@@ -107,3 +105,32 @@ def write_video(path: Path, frames: list[np.ndarray], fps: float = 25.0) -> None
     for f in frames:
         vw.write(f)
     vw.release()
+
+
+SEQUENCES = (("vt_s300_p150", 300, 150.0, 0), ("vt_s420_p150", 420, 150.0, 0), ("vt_s540_p100_left", 540, 100.0, 50))
+
+
+def main(argv: "list[str] | None" = None) -> int:
+    """`python -m bench.evalvideo.synth OUT`: the three semi-synthetic DTB70-layout sequences used
+    for the eval-video figures (real vtest.avi backgrounds and walkers, one pasted person with
+    exact ground truth). Needs Debian's opencv-doc (vtest.avi)."""
+    import argparse
+    import sys
+
+    p = argparse.ArgumentParser(prog="python -m bench.evalvideo.synth")
+    p.add_argument("out", type=Path)
+    p.add_argument("--frames", type=int, default=250)
+    args = p.parse_args(argv)
+    if not have_vtest():
+        print("vtest.avi not found: apt-get install opencv-doc", file=sys.stderr)
+        return 2
+    for name, start, period, phase in SEQUENCES:
+        frames, gt = make_sequence(args.frames, bg_start=start, period=period, phase0=phase)
+        write_images(args.out / name / "img", frames, "{:05d}.jpg")
+        write_gt(args.out / name / "groundtruth_rect.txt", gt)
+        print(f"wrote {args.out / name} ({len(frames)} frames)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
