@@ -20,6 +20,7 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("planner", "collect"): ("bench.planner.collect:main", "generate the planning data set"),
     ("planner", "train"): ("bench.planner.train:main", "train the diffusion planner"),
     ("planner", "eval"): ("bench.planner.eval:main", "evaluate planners on held-out samples"),
+    ("planner", "export"): ("bench.planner.export:main", "slim a training checkpoint into the shipped one"),
 }
 
 

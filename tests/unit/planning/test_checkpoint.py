@@ -62,3 +62,24 @@ def test_wrong_content(tmp_path):
         load_checkpoint(mismatch)
     with pytest.raises(CheckpointError, match="not a regular file"):
         load_checkpoint(tmp_path)
+
+
+def test_export_keeps_inference_weights_in_half_precision(tmp_path):
+    from bench.planner.export import export
+
+    m = TrajectoryDiffusion(TINY)
+    src, dst = tmp_path / "best.pt", tmp_path / "ship.pt"
+    save_checkpoint(src, m, train_state={"step": 3}, meta={"seed": 0})
+    log = tmp_path / "train.log"
+    log.write_text("epoch 1 loss 0.5\nepoch 2 loss 0.4\n")
+    export(src, dst, command="oavat planner train ...", log=log)
+    blob = read_checkpoint(dst)
+    assert blob["train_state"] is None
+    assert all(v.dtype == torch.float16 for v in blob["model"].values() if v.is_floating_point())
+    assert blob["meta"]["seed"] == 0 and blob["meta"]["train_command"].startswith("oavat planner train")
+    assert blob["meta"]["train_log_tail"][-1] == "epoch 2 loss 0.4"
+    assert dst.stat().st_size < 0.7 * src.stat().st_size
+    loaded, _ = load_checkpoint(dst)
+    for (k, a), (_, b) in zip(m.state_dict().items(), loaded.state_dict().items()):
+        assert b.dtype == a.dtype, k  # cast back to the model's dtype on load
+        torch.testing.assert_close(b, a, atol=2e-3, rtol=2e-3)

@@ -1,0 +1,53 @@
+"""`python -m bench.planner.export SRC DST [--log FILE]`: the checkpoint we ship.
+
+Keeps only the inference (EMA) weights of a training checkpoint, stored as float16 (half the
+size; loading casts them back to the model's float32), and records in its metadata where it
+came from: the source's metadata (data set, seed, epochs, validation losses), the command that
+trained it and the tail of the training log. No optimizer state, nothing to unpickle.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+from typing import Optional, Sequence
+
+import torch
+
+from algorithms.planning.checkpoint import FORMAT, VERSION, read_checkpoint
+
+
+def export(src: Path, dst: Path, command: str = "", log: Optional[Path] = None) -> dict:
+    blob = read_checkpoint(src)
+    weights = {k: (v.half() if v.is_floating_point() else v) for k, v in blob["model"].items()}
+    meta = dict(blob["meta"])
+    meta["exported_from"] = str(src)
+    if command:
+        meta["train_command"] = command
+    if log is not None and log.is_file():
+        meta["train_log_tail"] = log.read_text().splitlines()[-15:]
+    out = {"format": FORMAT, "version": VERSION, "config_json": blob["config_json"], "model": weights,
+           "train_state": None, "meta_json": json.dumps(meta)}
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(dst.name + ".tmp")
+    torch.save(out, tmp)
+    os.replace(tmp, dst)
+    return meta
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m bench.planner.export", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("src", type=Path)
+    p.add_argument("dst", type=Path)
+    p.add_argument("--command", default="", help="the command that trained SRC (recorded)")
+    p.add_argument("--log", type=Path, default=None, help="training log (its tail is recorded)")
+    a = p.parse_args(argv)
+    export(a.src, a.dst, a.command, a.log)
+    print(f"wrote {a.dst} ({a.dst.stat().st_size / 1e6:.1f} MB)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
