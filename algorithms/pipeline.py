@@ -13,7 +13,9 @@ one per process by the service:
 Per step (one frame, blocking, CPU): DETECT -> full-frame matching; a match
 (S > eta_s, optionally a margin over the runner-up) initialises tracker and Kalman.
 TRACK -> tracker update, c_t; a drifted tracker (its box on no candidate while
-the prototype clearly matches an overlapping one) is re-initialised there; no
+the prototype clearly matches an overlapping one) is re-initialised there, and so
+is a tracker on someone else (another candidate beats the tracked one's similarity
+by ``switch_margin``: re-identification); no
 candidate under the box for ``max_unassociated`` detector frames caps c_t;
 c_t >= eta_c: Kalman update + gated prototype enhancement; else PREDICT.
 PREDICT/PLAN -> Kalman coasts; re-detection near the predicted box, then the
@@ -21,7 +23,8 @@ full frame; a match re-initialises tracker and Kalman (reset on re-acquisition).
 See algorithms/README.md for where and why this goes beyond the paper.
 Actions: TRACK and PREDICT follow the (filtered / predicted) box with the PID;
 PLAN calls ``planner(image, normalized predicted box)``; without a planner, or
-when it returns None, the drone hovers and yaws toward the predicted box.
+when it returns None, the drone flies a bounded distance toward where the predicted
+box puts the target (``lost_approach_speed``), then hovers and yaws toward it.
 """
 
 from __future__ import annotations
@@ -67,10 +70,28 @@ class PipelineConfig:
     detect_every: int = 1         # in TRACK, run Seg+Desc every k frames (EMA + appearance)
     overlap_iou: float = 0.5      # tracker box <-> candidate association
     yaw_only_gain: float = 1.0    # rad/s per unit horizontal error when hovering in PLAN
+    # PLAN without a planner: fly (at most lost_approach_speed m/s) the distance at which the
+    # predicted box puts the target -- to where it was last seen, e.g. the edge of the occluder
+    # it walked behind -- then hover and yaw. The distance comes from the box height:
+    # follow.desired_height_frac <-> nominal_distance_m (pinhole: height ~ 1 / distance).
+    lost_approach_speed: float = 1.0   # m/s (0 = hover at once, the previous behaviour)
+    nominal_distance_m: float = 2.5    # distance at which the box height is follow.desired_height_frac
+    max_approach_m: float = 6.0
     snap: bool = True             # re-initialise a drifted tracker on a clear prototype match
     snap_min_iou: float = 0.1     # ... that still overlaps the tracker box (drift, not a jump)
     max_unassociated: int = 5     # detector frames in a row with no candidate under the tracker box -> lost
     redetect_min_margin: float = 0.0   # full-frame (re-)detection: best must beat the runner-up by this (0 = paper)
+    redetect_max_scale: float = 2.0    # PREDICT re-detection and snap: candidate height within this factor
+    #                                    of the predicted / tracked box height (inf = off)
+    measure_with_segment: bool = False # TRACK: the associated, unoccluded instance box is the measurement
+    camera_hfov_deg: float = 0.0       # horizontal FOV of the camera the commands turn, for ego-rotation
+    #                                    compensation of the Kalman box (Tello: 82.6 deg diagonal at 4:3 ->
+    #                                    70.2 deg); 0 = off (open-loop replays: the frames ignore our yaw)
+    coast_velocity_tau_s: float = 1.0  # PREDICT/PLAN: the Kalman velocity decays with this time constant
+    #                                    (inf = constant velocity forever)
+    switch_requires_instance: bool = False  # True: only while the tracker box is on a segmented instance
+    switch_margin: float = 0.15        # TRACK: re-acquire on another candidate that beats the tracked one's
+    #                                    prototype similarity by this much (inf = never)
     ema: EMAConfig = field(default_factory=EMAConfig)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
     tracker: DCFConfig = field(default_factory=DCFConfig)
@@ -92,6 +113,18 @@ class PipelineConfig:
             raise ValueError(f"PipelineConfig.redetect_radius must be > 0, got {self.redetect_radius}")
         if not 0.0 <= self.snap_min_iou <= 1.0:
             raise ValueError(f"PipelineConfig.snap_min_iou must be in [0, 1], got {self.snap_min_iou}")
+        if not 0.0 <= self.camera_hfov_deg < 180.0:
+            raise ValueError(f"PipelineConfig.camera_hfov_deg must be in [0, 180), got {self.camera_hfov_deg}")
+        if not self.coast_velocity_tau_s > 0.0:
+            raise ValueError(f"PipelineConfig.coast_velocity_tau_s must be > 0, got {self.coast_velocity_tau_s}")
+        if not (self.lost_approach_speed >= 0.0 and self.nominal_distance_m > 0.0 and self.max_approach_m >= 0.0):
+            raise ValueError("PipelineConfig.lost_approach_speed / nominal_distance_m / max_approach_m must be "
+                             f">= 0 / > 0 / >= 0, got {self.lost_approach_speed}, {self.nominal_distance_m}, "
+                             f"{self.max_approach_m}")
+        if not self.switch_margin > 0.0:
+            raise ValueError(f"PipelineConfig.switch_margin must be > 0, got {self.switch_margin}")
+        if not self.redetect_max_scale >= 1.0:
+            raise ValueError(f"PipelineConfig.redetect_max_scale must be >= 1, got {self.redetect_max_scale}")
         if not 0.0 < self.overlap_iou <= 1.0:
             raise ValueError(f"PipelineConfig.overlap_iou must be in (0, 1], got {self.overlap_iou}")
         if self.kalman.eta_c != self.eta_c:
@@ -150,17 +183,27 @@ class DetectionStage:
         return Detections(valid, f)
 
     def match(self, det: Detections, near: np.ndarray | None = None, radius: float = 2.0,
-              local_only: bool = False) -> MatchResult:
+              local_only: bool = False, allowed: np.ndarray | None = None) -> MatchResult:
         """Eq. 4 over ``det``; with ``near`` (a predicted box) candidates whose centre lies
         within ``radius`` box sizes are tried first, then (unless ``local_only``) the whole
-        frame. ``margin``: best minus runner-up among the candidates considered."""
+        frame. ``allowed`` (N,) bool: candidates that may be chosen at all (e.g. size-gated);
+        the others still count as runner-ups. ``margin``: best minus runner-up among the
+        candidates considered."""
         if len(det) == 0:
             return MatchResult(None, np.zeros(0), float("nan"))
         res = match_prototype(self.prototype, det.features, self.eta_s)
+        if allowed is not None and res.index is not None and not allowed[res.index]:
+            ok = np.nonzero(allowed)[0]
+            if ok.size == 0:
+                return MatchResult(None, res.scores, float("nan"))
+            j = int(ok[np.argmax(res.scores[ok])])
+            others = np.delete(res.scores, j)
+            margin = float(res.scores[j] - others.max()) if others.size else float("inf")
+            res = MatchResult(j if res.scores[j] > self.eta_s else None, res.scores, margin)
         if near is not None and res.index is not None:
             size = math.sqrt(max(near[2] * near[3], 1.0))
             d = np.linalg.norm(det.boxes[:, :2] - near[:2], axis=1)
-            local = np.nonzero(d <= radius * size)[0]
+            local = np.nonzero((d <= radius * size) & (True if allowed is None else allowed))[0]
             if local.size:
                 order = local[np.argsort(-res.scores[local])]
                 j = int(order[0])
@@ -196,6 +239,25 @@ class DetectionStage:
                 distractor = float(s.max())
                 overlap = _max_cover(box, det.boxes[others])
         return self.updater.propose(feature, distractor, overlap)
+
+
+def _scale_ok(box: np.ndarray, ref: np.ndarray, max_scale: float) -> bool:
+    """Height of ``box`` within a factor ``max_scale`` of ``ref``'s (inf: always)."""
+    if not math.isfinite(max_scale):
+        return True
+    r = float(box[3]) / max(float(ref[3]), 1e-6)
+    return 1.0 / max_scale <= r <= max_scale
+
+
+def _max_overlap_either(box: np.ndarray, others: np.ndarray) -> float:
+    """Largest intersection of ``box`` with one of ``others`` (M, 4) over the smaller of the two
+    areas: 1 when either lies inside the other (e.g. a person seen past the one in front)."""
+    a = xywh_to_xyxy(box)
+    o = xywh_to_xyxy(others)
+    iw = np.clip(np.minimum(a[2], o[:, 2]) - np.maximum(a[0], o[:, 0]), 0, None)
+    ih = np.clip(np.minimum(a[3], o[:, 3]) - np.maximum(a[1], o[:, 1]), 0, None)
+    small = np.minimum(box[2] * box[3], others[:, 2] * others[:, 3])
+    return float(((iw * ih) / np.maximum(small, 1e-9)).max())
 
 
 def _max_cover(box: np.ndarray, others: np.ndarray) -> float:
@@ -318,6 +380,8 @@ class OAVATPipeline:
         self._frame_sim: float | None = None
         self._n = 0
         self._unassociated = 0
+        self._last_yaw_rate = 0.0
+        self._approach_left: float | None = None   # m still to fly toward the last-seen position (PLAN)
 
     @property
     def phase(self) -> Phase:
@@ -344,6 +408,12 @@ class OAVATPipeline:
         if phase != Phase.TRACK or (self._n % cfg.detect_every == 0):
             det = self.detection.detect(image_rgb, aux)
         self._frame_det, self._frame_sim = det, None
+        if cfg.camera_hfov_deg > 0 and dt > 0 and self._last_yaw_rate != 0.0 and self.tracking.kalman.initialized:
+            # the drone turned by yaw_rate * dt since the last frame (our own command): everything,
+            # the target included, moved the other way in the image; the Kalman filter models the
+            # target's motion, not the camera's, so move its box (TRACK and coasting alike)
+            fx = 0.5 * image_rgb.shape[1] / math.tan(math.radians(cfg.camera_hfov_deg) / 2)
+            self.tracking.kalman.shift(-fx * math.tan(self._last_yaw_rate * dt))
         events: list[Transition] = []
         box_out, conf, sim, ema = None, 0.0, None, None
 
@@ -355,7 +425,8 @@ class OAVATPipeline:
                 # the tracker box sits on no candidate: if the prototype clearly matches one
                 # nearby, the correlation filter drifted -> re-initialise it there
                 res = self.detection.match(det, near=z, radius=cfg.redetect_radius, local_only=True)
-                ok = res.index is not None and iou_matrix(z, det.boxes[res.index])[0, 0] >= cfg.snap_min_iou
+                ok = res.index is not None and iou_matrix(z, det.boxes[res.index])[0, 0] >= cfg.snap_min_iou \
+                    and _scale_ok(det.boxes[res.index], z, cfg.redetect_max_scale)
                 if ok:  # clear winner over *every* other candidate of the frame, not just the local ones
                     others = np.delete(res.scores, res.index)
                     ok = others.size == 0 or res.scores[res.index] - others.max() >= cfg.ema.min_margin
@@ -367,10 +438,37 @@ class OAVATPipeline:
                     self.tracking.snap(image_rgb, z)
                     snapped = True
             j = None
+            if det is not None and len(det) and math.isfinite(cfg.switch_margin):
+                # re-identification while tracking: a confident correlation filter can sit on a
+                # look-alike (after an occlusion or a crossing) while the target, clearly the better
+                # match to the prototype, is in view -> re-acquire on it (tracker and Kalman)
+                ious = iou_matrix(z, det.boxes)[0]
+                jt = int(np.argmax(ious)) if ious.max() >= cfg.overlap_iou else None
+                s_all = cosine_similarity(self.detection.prototype, det.features)
+                k = int(np.argmax(s_all))
+                # compared with the associated instance, else with the raw tracker box (see
+                # switch_requires_instance), and only to a candidate of plausible size
+                s_tracked = float(s_all[jt]) if jt is not None else (sim if sim is not None else 0.0)
+                if (jt is not None or not cfg.switch_requires_instance) and k != jt and s_all[k] > cfg.eta_s \
+                        and s_all[k] - s_tracked >= cfg.switch_margin \
+                        and _scale_ok(det.boxes[k], z, cfg.redetect_max_scale):
+                    z = det.candidates[k].box.copy()
+                    sim = float(s_all[k])
+                    self.tracking.acquire(image_rgb, z)
+                    t = cfg.tracker
+                    conf = float(np.clip((sim - t.sim_low) / (t.sim_high - t.sim_low), 0.0, 1.0))
+                    snapped = True
             if det is not None:
                 ious = iou_matrix(z, det.boxes)[0] if len(det) else np.zeros(0)
                 j = int(np.argmax(ious)) if ious.size and ious.max() >= cfg.overlap_iou else None
                 self._unassociated = 0 if j is not None else self._unassociated + 1
+                if j is not None and cfg.measure_with_segment and not snapped:
+                    others = np.delete(det.boxes, j, axis=0)
+                    if not len(others) or _max_overlap_either(det.boxes[j], others) <= cfg.ema.max_overlap:
+                        # the instance mask localises the target better than the filter, whose
+                        # scale lags when the distance changes; keep the filter, move its box
+                        z = det.candidates[j].box.copy()
+                        self.tracking.tracker.relocate(z)
                 if self._unassociated >= cfg.max_unassociated:
                     # the segmenter has not seen an instance under the tracker box for a while:
                     # the filter is locked on background (a pole, a wall) however sharp its peak
@@ -389,12 +487,21 @@ class OAVATPipeline:
             events += self.state.step(confident=confident)
         else:
             predicted = self.tracking.coast(dt) if self.tracking.kalman.initialized else None
+            if predicted is not None and math.isfinite(cfg.coast_velocity_tau_s):
+                self.tracking.kalman.damp_velocity(math.exp(-dt / cfg.coast_velocity_tau_s))
             res = None
             if det is not None and len(det):
+                allowed = None
+                if predicted is not None and phase == Phase.PREDICT and math.isfinite(cfg.redetect_max_scale):
+                    # shortly after a loss the target cannot have changed size much: a fragment
+                    # (a head above a car, an arm past a wall) or a person much nearer / farther
+                    # is not it, and following its small box would make the drone charge
+                    allowed = np.array([_scale_ok(b, predicted, cfg.redetect_max_scale) for b in det.boxes])
                 if predicted is not None:   # near the Kalman prediction first ...
-                    res = self.detection.match(det, near=predicted, radius=cfg.redetect_radius, local_only=True)
+                    res = self.detection.match(det, near=predicted, radius=cfg.redetect_radius, local_only=True,
+                                               allowed=allowed)
                 if res is None or res.index is None:   # ... then the full frame, only if unambiguous
-                    res = self.detection.match(det)
+                    res = self.detection.match(det, allowed=allowed)
                     if res.index is not None and res.margin < cfg.redetect_min_margin:
                         res = MatchResult(None, res.scores, res.margin)
             if res is not None and res.index is not None:
@@ -409,7 +516,10 @@ class OAVATPipeline:
         if phase == Phase.PLAN and self.state.phase != Phase.PLAN and hasattr(self.planner, "reset"):
             self.planner.reset()   # PLAN ended (re-acquired / gave up): the next PLAN plans afresh
         predicted_box = self.tracking.kalman.box
+        if self.state.phase != Phase.PLAN:
+            self._approach_left = None
         action = self._act(image_rgb, box_out, predicted_box, dt)
+        self._last_yaw_rate = float(action[3])
         return StepResult(self.state.phase, box_out, conf, action, events, predicted_box, sim, ema,
                           0 if det is None else len(det), snapped)
 
@@ -432,8 +542,15 @@ class OAVATPipeline:
                         raise ValueError(f"planner must return a finite (4,) action, got {a!r}")
                     return a
             self.controller.reset()
+            cfg = self.config
             ex = float(np.clip((predicted[0] - w / 2) / (w / 2), -1, 1))
-            return np.array([0.0, 0.0, 0.0, self.config.yaw_only_gain * ex])
+            if self._approach_left is None:   # entering PLAN: how far away was the target?
+                d = cfg.nominal_distance_m * cfg.follow.desired_height_frac * h / max(float(predicted[3]), 1.0)
+                self._approach_left = float(min(max(d - cfg.nominal_distance_m / 2, 0.0), cfg.max_approach_m))
+            v = min(cfg.lost_approach_speed, self._approach_left / max(dt, 1e-3)) if dt > 0 else 0.0
+            v *= max(0.0, 1.0 - abs(ex))      # turn first when the predicted box is off to the side
+            self._approach_left = max(0.0, self._approach_left - v * dt)
+            return np.array([v, 0.0, 0.0, cfg.yaw_only_gain * ex])
         return self.controller.act(None, (w, h), dt)
 
 

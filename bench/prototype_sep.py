@@ -210,6 +210,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     p.add_argument("--mobilenet-weights", default=None)
     p.add_argument("--dinov3-weights", default=None)
     p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (CNN / ViT backends)")
     p.add_argument("--out", type=Path, default=Path("runs/bench-prototype"))
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
@@ -219,6 +220,13 @@ def main(argv: Optional[list[str]] = None) -> int:
             p.error(f"unknown map {m!r}; known: {', '.join(MAP_NAMES)}")
     if args.seeds < 1 or args.steps < 1 or args.every < 1 or args.min_pixels < 1:
         p.error("--seeds, --steps, --every and --min-pixels must be >= 1")
+    if args.threads < 1:
+        p.error("--threads must be >= 1")
+    try:
+        import torch
+        torch.set_num_threads(args.threads)
+    except ImportError:
+        pass
     backends, skipped = make_backends(args.mobilenet_weights, args.dinov3_weights, args.device)
     t0 = time.perf_counter()
     acc = collect(backends, maps, list(range(args.seed, args.seed + args.seeds)), args.steps, args.every,

@@ -15,6 +15,8 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("sim-tello",): ("sim.tello.emulator:main", "Tello SDK emulator on loopback (UDP), camera = simulator"),
     ("bench", "hotloop"): ("bench.hotloop:main", "hot-loop latency benchmark (H.264 at 35 FPS)"),
     ("bench", "track"): ("bench.track:main", "closed-loop tracking benchmark in the simulator"),
+    ("bench", "prototype"): ("bench.prototype_sep:main", "prototype separation: similarity to target vs distractors (Fig. 4c)"),
+    ("bench", "perception"): ("bench.perception:main", "CPU speed of tracker, detection and descriptors"),
     ("prototype", "build"): ("service.prototype_cli:main", "build a target prototype from reference images"),
     ("eval-video",): ("bench.eval_video:main", "passive evaluation on videos with ground-truth boxes"),
     ("planner", "collect"): ("bench.planner.collect:main", "generate the planning data set"),

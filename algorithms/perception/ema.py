@@ -6,10 +6,17 @@ The paper updates on every confident frame. We refuse an update (the gate)
 when the tracked crop's similarity to the current prototype is below
 ``min_similarity``, when it beats the best *other* candidate in the same frame by
 less than ``min_margin`` (a look-alike is as good a match: we might be on it),
-or when another candidate covers more than ``max_overlap`` of the target box
-(an occluder or a passer-by would be blended in). Modes: ``none`` (frozen),
-``average`` (running mean of all accepted features incl. the initial
-prototype), ``ema``. The stored prototype is re-normalised after each update
+when another candidate covers more than ``max_overlap`` of the target box
+(an occluder or a passer-by would be blended in), or when it is less similar than
+``min_anchor_similarity`` to the *offline* prototype (the anchor): every update that
+passes the other tests moves the prototype by (1 - beta), so a few updates on a person
+who replaced the target behind an occlusion (nothing else in the frame to compare with)
+would otherwise turn the prototype into that person. The anchor bounds the drift, but it is
+off by default: with the HSV descriptor the target's similarity to its own offline prototype
+falls to 0.55-0.6 under the simulator's randomised light (5th percentile, `oavat bench
+prototype`), so an anchor at 0.7 also froze legitimate adaptation (closed loop: SR 8/24 vs 12/24).
+Modes: ``none`` (frozen), ``average`` (running mean of all accepted features incl.
+the initial prototype), ``ema``. The stored prototype is re-normalised after each update
 so Eq. 4 stays a cosine. Pure, microseconds, not thread-safe (one owner).
 """
 
@@ -35,6 +42,7 @@ class EMAConfig:
     min_similarity: float = 0.6
     min_margin: float = 0.05
     max_overlap: float = 0.3
+    min_anchor_similarity: float = -1.0  # cosine to the offline prototype (-1 = off, see docstring)
 
     def __post_init__(self) -> None:
         if self.mode not in EMA_MODES:
@@ -47,12 +55,14 @@ class EMAConfig:
             raise ValueError(f"EMAConfig.min_margin must be >= 0, got {self.min_margin}")
         if not 0.0 <= self.max_overlap <= 1.0:
             raise ValueError(f"EMAConfig.max_overlap must be in [0, 1], got {self.max_overlap}")
+        if not -1.0 <= self.min_anchor_similarity <= 1.0:
+            raise ValueError(f"EMAConfig.min_anchor_similarity must be in [-1, 1], got {self.min_anchor_similarity}")
 
 
 @dataclass(frozen=True)
 class UpdateDecision:
     applied: bool
-    reason: str  # "updated", "mode_none", "low_similarity", "low_margin", "occluded",
+    reason: str  # "updated", "mode_none", "low_similarity", "low_margin", "occluded", "off_anchor",
     #              "no_candidate" (pipeline: the tracked box matches no segmented instance)
     similarity: float
 
@@ -63,6 +73,7 @@ class PrototypeUpdater:
     def __init__(self, initial: np.ndarray, config: EMAConfig | None = None) -> None:
         self.config = config or EMAConfig()
         self._vec = l2_normalize(np.asarray(initial, dtype=np.float64).reshape(-1))
+        self._anchor = self._vec.copy()
         self._sum = self._vec.copy()
         self._count = 1
         self.n_updates = 0
@@ -71,6 +82,11 @@ class PrototypeUpdater:
     @property
     def vector(self) -> np.ndarray:
         return self._vec.astype(np.float32)
+
+    @property
+    def anchor(self) -> np.ndarray:
+        """The offline prototype (D,) float32, never updated."""
+        return self._anchor.astype(np.float32)
 
     @staticmethod
     def ema_step(proto: np.ndarray, feat: np.ndarray, beta: float) -> np.ndarray:
@@ -100,6 +116,8 @@ class PrototypeUpdater:
                 reason = "low_margin"
             elif overlap > cfg.max_overlap:
                 reason = "occluded"
+            elif float(f @ self._anchor) < cfg.min_anchor_similarity:
+                reason = "off_anchor"
             if reason is not None:
                 self.n_refused += 1
                 return UpdateDecision(False, reason, sim)

@@ -189,6 +189,24 @@ class ConfidenceKalman:
         self._last_box = self.box
         return True
 
+    def shift(self, dx: float, dy: float = 0.0) -> None:
+        """Move the box estimate by (dx, dy) px, velocity and covariance unchanged (a known,
+        deterministic image motion, e.g. the camera's own rotation). No-op before reset."""
+        if self._kf is not None:
+            self._kf.x[0, 0] += float(dx)
+            self._kf.x[1, 0] += float(dy)
+        if self._last_box is not None:
+            self._last_box = self._last_box + np.array([float(dx), float(dy), 0.0, 0.0])
+
+    def damp_velocity(self, factor: float) -> None:
+        """Scale the velocity estimate by ``factor`` in [0, 1] (coasting: the longer the target is
+        unseen, the less its last velocity says about where it is)."""
+        f = float(factor)
+        if not 0.0 <= f <= 1.0:
+            raise ValueError(f"factor must be in [0, 1], got {factor!r}")
+        if self._kf is not None:
+            self._kf.x[4:8, 0] *= f
+
     def extrapolate(self, dt: float) -> np.ndarray | None:
         """Box ``dt`` s ahead of the current state, state unchanged (for 'now' in the service)."""
         dt = self._check_dt(dt)

@@ -159,6 +159,17 @@ class DCFTracker:
         self._sb = np.sum((fs * np.conj(fs)).real, axis=0)
         self.last_psr, self.last_similarity, self.last_confidence = float("inf"), None, 1.0
 
+    def relocate(self, box: np.ndarray) -> None:
+        """Move the tracked box to ``box`` [cx, cy, w, h] px (e.g. the segmented instance the
+        tracker is associated with) *without* retraining: the filters live in template
+        coordinates (the padded box warped to template x template), so they still apply, and
+        the next search is centred and scaled on the better-localised box. RuntimeError
+        before :meth:`init`."""
+        if self._box is None:
+            raise RuntimeError("DCFTracker.relocate before init(frame, box)")
+        b = validate_box(box)
+        self._box = np.concatenate([b[:2], np.maximum(b[2:], self.config.min_size_px)])
+
     def _scale_features(self, frame: np.ndarray, box: np.ndarray) -> np.ndarray:
         """(d, n_scales) FFT along the scale axis of the resampled target patches."""
         m = self.config.scale_model

@@ -83,11 +83,25 @@ def test_occlusion_cycle(occl):
 
 
 def test_no_planner_hovers_and_yaws(occl):
-    res = run(OAVATPipeline(PipelineConfig(state=StateMachineConfig(plan_after=5)), proto_of(occl), SEG, DESC),
-              occl)
+    # lost_approach_speed=0: the original no-planner fallback (hover, yaw toward the prediction)
+    cfg = PipelineConfig(state=StateMachineConfig(plan_after=5), lost_approach_speed=0.0)
+    res = run(OAVATPipeline(cfg, proto_of(occl), SEG, DESC), occl)
     plan = [r for r in res if r.phase == Phase.PLAN]
     assert plan and all(r.action[0] == r.action[1] == r.action[2] == 0 for r in plan)
     assert all(np.sign(r.action[3]) == np.sign(r.predicted_box[0] - 160) for r in plan)
+
+
+def test_no_planner_approaches_the_last_seen_position_then_yaws(occl):
+    # default (changed deliberately): fly toward where the box put the target, a bounded distance
+    cfg = PipelineConfig(state=StateMachineConfig(plan_after=5))
+    res = run(OAVATPipeline(cfg, proto_of(occl), SEG, DESC), occl)
+    plan = [r for r in res if r.phase == Phase.PLAN]
+    assert plan and all(r.action[1] == r.action[2] == 0 for r in plan)
+    assert all(0 <= r.action[0] <= cfg.lost_approach_speed for r in plan) and plan[0].action[0] > 0
+    assert all(np.sign(r.action[3]) == np.sign(r.predicted_box[0] - 160) for r in plan)
+    h = plan[0].predicted_box[3]   # 240 px image: distance ~ 2.5 m * 0.65 * 240 / h, minus 1.25 m
+    budget = 2.5 * 0.65 * 240 / h - 1.25
+    assert sum(r.action[0] for r in plan) / 30.0 <= budget + 1e-6
 
 
 def test_crossing_distractor_oavat_vs_fan(cross):

@@ -1,0 +1,44 @@
+"""`oavat bench prototype` (bench.prototype_sep): a tiny run end to end, shapes of the output."""
+from __future__ import annotations
+
+import json
+import math
+
+from bench.prototype_sep import MODES, main, target_index
+
+
+def test_tiny_run_prints_the_spec_json_and_writes_the_plot(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("OAVAT_MOBILENET_WEIGHTS", raising=False)
+    monkeypatch.delenv("OAVAT_DINOV3_WEIGHTS", raising=False)
+    rc = main(["--maps", "parking_lot", "--seeds", "1", "--steps", "12", "--every", "3",
+               "--out", str(tmp_path), "--json"])
+    assert rc == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    res = json.loads(out[-1])
+    assert set(res) == {"hsv"}                                   # no weights given: HSV only
+    assert set(res["hsv"]) == set(MODES) == {"raw", "augmented"}
+    for mode in MODES:
+        r = res["hsv"][mode]
+        assert set(r) == {"target", "distractor", "margin"}
+        assert all(isinstance(v, float) for v in r.values())
+        assert 0.0 < r["target"] <= 1.0 + 1e-6                  # HSV cosines are Bhattacharyya, in [0, 1]
+        if not math.isnan(r["distractor"]):
+            assert math.isclose(r["margin"], r["target"] - r["distractor"], abs_tol=2e-4)
+    assert (tmp_path / "prototype_sep.png").stat().st_size > 0
+    side = json.loads((tmp_path / "prototype_sep.json").read_text())
+    assert side["result"] == res and "fusion" in side["skipped"] and "dinov3" in side["skipped"]
+    assert any("skipped" in line for line in out)
+
+
+def test_target_index_uses_the_pixel_count_then_the_amodal_box():
+    import numpy as np
+
+    m1 = np.zeros((10, 10), bool)
+    m1[0:2, 0:2] = True
+    m2 = np.zeros((10, 10), bool)
+    m2[5:7, 5:7] = True
+    inst = [(m1, np.array([1.0, 1.0, 2.0, 2.0])), (m2, np.array([6.0, 6.0, 2.0, 2.0]))]
+    assert target_index(inst, {"visible_pixels": 4, "amodal_box": np.array([6.0, 6.0, 2.0, 2.0])}) == 1
+    assert target_index(inst, {"visible_pixels": 4, "amodal_box": np.array([1.0, 1.0, 2.0, 2.0])}) == 0
+    assert target_index(inst, {"visible_pixels": 5, "amodal_box": None}) is None
+    assert target_index([], {"visible_pixels": 4}) is None

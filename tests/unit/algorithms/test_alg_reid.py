@@ -1,0 +1,108 @@
+"""Re-identification while tracking, the re-detection size gate, coasting and the helpers behind them."""
+
+import math
+
+import numpy as np
+import pytest
+
+from algo_synth import make_sequence
+from algorithms.perception.descriptor import HSVStripeDescriptor
+from algorithms.perception.ema import EMAConfig, PrototypeUpdater
+from algorithms.perception.prototype import build_prototype
+from algorithms.perception.segmenter import LabelImageSegmenter
+from algorithms.pipeline import OAVATPipeline, PipelineConfig, _max_overlap_either, _scale_ok
+from algorithms.tracking.kalman import ConfidenceKalman
+from algorithms.tracking.sot import DCFTracker
+from algorithms.tracking.state_machine import Phase
+from algorithms.types import iou
+
+SEG, DESC = LabelImageSegmenter(), HSVStripeDescriptor()
+
+
+@pytest.fixture(scope="module")
+def seq():
+    return make_sequence(40, distractor=True)
+
+
+def _pipe(seq, **kw):
+    proto = build_prototype(seq.reference, SEG, DESC, aux=seq.reference_labels)
+    return OAVATPipeline(PipelineConfig(**kw), proto, SEG, DESC)
+
+
+def _hijack(p, seq, i):
+    """Put the tracker (and Kalman) on the distractor while the state machine says TRACK."""
+    p.tracking.acquire(seq.frames[i], seq.distractor_boxes[i])
+
+
+def test_tracker_on_a_distractor_switches_back_to_the_clearly_better_match(seq):
+    p = _pipe(seq)
+    for i in range(5):
+        p.step(seq.frames[i], i / 30.0, seq.labels[i])
+    assert p.phase == Phase.TRACK
+    _hijack(p, seq, 5)
+    r = p.step(seq.frames[6], 6 / 30.0, seq.labels[6])
+    assert r.snapped and r.box is not None and iou(r.box, seq.boxes[6]) > 0.5
+    assert iou(p.tracking.tracker.box, seq.boxes[6]) > 0.5
+
+
+def test_switching_off_leaves_the_tracker_where_it_is(seq):
+    p = _pipe(seq, switch_margin=math.inf, snap=False)
+    for i in range(5):
+        p.step(seq.frames[i], i / 30.0, seq.labels[i])
+    _hijack(p, seq, 5)
+    p.step(seq.frames[6], 6 / 30.0, seq.labels[6])
+    assert iou(p.tracking.tracker.box, seq.boxes[6]) < 0.3
+
+
+def test_scale_gate_and_overlap_helpers():
+    ref = np.array([50.0, 50.0, 20.0, 60.0])
+    assert _scale_ok(np.array([50, 50, 10, 35.0]), ref, 2.0)
+    assert not _scale_ok(np.array([50, 50, 10, 25.0]), ref, 2.0)      # a fragment: < half the height
+    assert not _scale_ok(np.array([50, 50, 40, 130.0]), ref, 2.0)
+    assert _scale_ok(np.array([50, 50, 10, 5.0]), ref, math.inf)
+    small_inside = np.array([[52.0, 50.0, 6.0, 20.0]])
+    assert _max_overlap_either(ref, small_inside) == pytest.approx(1.0)
+    assert _max_overlap_either(ref, np.array([[150.0, 50.0, 20.0, 60.0]])) == 0.0
+
+
+def test_config_validation_of_the_new_fields():
+    for kw in ({"switch_margin": 0.0}, {"redetect_max_scale": 0.5}, {"coast_velocity_tau_s": 0.0},
+               {"camera_hfov_deg": 200.0}):
+        with pytest.raises(ValueError, match="PipelineConfig." + next(iter(kw))):
+            PipelineConfig(**kw)
+    with pytest.raises(ValueError, match="EMAConfig.min_anchor_similarity"):
+        EMAConfig(min_anchor_similarity=2.0)
+
+
+def test_kalman_shift_and_velocity_damping():
+    kf = ConfidenceKalman()
+    kf.reset(np.array([50.0, 40.0, 10.0, 30.0]))
+    kf.predict(0.1)
+    kf.update(np.array([52.0, 40.0, 10.0, 30.0]), 1.0)
+    v = kf.velocity.copy()
+    kf.shift(-5.0, 1.0)
+    assert kf.box[0] == pytest.approx(52.0 - 5.0, abs=0.5) and np.allclose(kf.velocity, v)
+    kf.damp_velocity(0.5)
+    np.testing.assert_allclose(kf.velocity, 0.5 * v)
+    with pytest.raises(ValueError):
+        kf.damp_velocity(1.5)
+
+
+def test_dcf_relocate_moves_the_box_without_retraining(seq):
+    t = DCFTracker()
+    with pytest.raises(RuntimeError):
+        t.relocate(seq.boxes[0])
+    t.init(seq.frames[0], seq.boxes[0])
+    a = t._a.copy()
+    t.relocate(seq.boxes[1] + np.array([1.0, 0.0, 2.0, 2.0]))
+    np.testing.assert_allclose(t.box, seq.boxes[1] + np.array([1.0, 0.0, 2.0, 2.0]))
+    np.testing.assert_array_equal(t._a, a)
+
+
+def test_anchor_gate_refuses_features_far_from_the_offline_prototype():
+    up = PrototypeUpdater(np.array([1.0, 0.0, 0.0]), EMAConfig(min_similarity=-1.0, min_anchor_similarity=0.7))
+    d = up.propose(np.array([0.5, 0.866, 0.0]))         # cos 0.5 to the anchor
+    assert not d.applied and d.reason == "off_anchor"
+    assert up.propose(np.array([0.9, 0.436, 0.0])).applied
+    np.testing.assert_allclose(up.anchor, [1.0, 0.0, 0.0])
+    assert PrototypeUpdater(np.array([1.0, 0.0, 0.0])).propose(np.array([0.5, 0.866, 0.0])).reason != "off_anchor"
