@@ -54,6 +54,8 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
+_DETECT = object()  # OAVATPipeline.step: "run Seg + Desc here" (the default)
+
 Planner = Callable[[np.ndarray, np.ndarray], "np.ndarray | None"]
 
 
@@ -392,7 +394,13 @@ class OAVATPipeline:
         self._frame_sim = self.detection.similarity(feat)
         return self._frame_sim
 
-    def step(self, image_rgb: np.ndarray, stamp: float, aux: Any = None) -> StepResult:
+    def step(self, image_rgb: np.ndarray, stamp: float, aux: Any = None, *,
+             detections: "Detections | None | object" = _DETECT, executed_yaw_rate: float | None = None) -> StepResult:
+        """One frame. By default Seg + Desc run here (lock-step). A caller that detects elsewhere
+        (the service's detection worker) passes ``detections``: the frame's candidates and
+        features, or None when no detection is available for this frame (tracker only, as
+        between detector frames). ``executed_yaw_rate`` (rad/s): the yaw rate actually flown
+        since the previous frame, for the ego-rotation compensation; default: our own action."""
         validate_image(image_rgb)
         stamp = float(stamp)
         if not math.isfinite(stamp):
@@ -404,8 +412,12 @@ class OAVATPipeline:
         self._n += 1
         cfg = self.config
         phase = self.state.phase
+        if executed_yaw_rate is not None:
+            self._last_yaw_rate = float(executed_yaw_rate)
         det: Detections | None = None
-        if phase != Phase.TRACK or (self._n % cfg.detect_every == 0):
+        if detections is not _DETECT:
+            det = detections  # type: ignore[assignment]
+        elif phase != Phase.TRACK or (self._n % cfg.detect_every == 0):
             det = self.detection.detect(image_rgb, aux)
         self._frame_det, self._frame_sim = det, None
         if cfg.camera_hfov_deg > 0 and dt > 0 and self._last_yaw_rate != 0.0 and self.tracking.kalman.initialized:

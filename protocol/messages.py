@@ -70,6 +70,10 @@ class Detections(_Base, tag="detections"):
     best: Optional[int] = None  # index into candidates of the match above eta_s, else None
     prototype_version: int = 0
     latency_ms: float = 0.0
+    # descriptor features of the candidates: (len(candidates), feature_dims) float32 little-endian,
+    # so the tracking worker runs the same matching on them as the lock-step pipeline
+    features: bytes = b""
+    feature_dims: int = 0
 
 
 class PrototypeUpdate(_Base, tag="prototype"):
@@ -78,7 +82,7 @@ class PrototypeUpdate(_Base, tag="prototype"):
     version: int
     dims: int
     vector: bytes
-    source: str = "offline"  # "offline" | "ema" | "average"
+    source: str = "offline"  # "offline" (new target) | "ema" | "average" (updates) | "current" (periodic)
     descriptor: str = ""
 
 

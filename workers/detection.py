@@ -27,6 +27,8 @@ from workers.runtime import Input, Output, worker_main
 
 log = logging.getLogger(__name__)
 
+PROTOTYPE_REPUBLISH_S = 1.0
+
 
 class _GivenTarget:
     """A 'segmenter' that returns the one candidate already known (cut-out references)."""
@@ -57,6 +59,7 @@ class DetectionLogic:
         self._dets: OrderedDict[int, StageDetections] = OrderedDict()
         self._history = history
         self._last_ema_frame = -1
+        self._last_proto_pub = -1e9
         self._seq = 0
 
     def inputs(self, keys: Keys) -> dict[str, Input]:
@@ -98,6 +101,7 @@ class DetectionLogic:
     def _proto_msg(self, source: str, now: float) -> PrototypeUpdate:
         assert self.stage is not None
         self._seq += 1
+        self._last_proto_pub = now
         vec = self.stage.prototype.astype("<f4")
         return PrototypeUpdate(version=self.version, dims=int(vec.size), vector=vec.tobytes(), source=source,
                                descriptor=self.descriptor.name, seq=self._seq, stamp=now)
@@ -132,6 +136,8 @@ class DetectionLogic:
         t0 = time.perf_counter()
         track: Optional[TrackState] = latest.get("track")
         outputs: list[Output] = []
+        if now - self._last_proto_pub >= PROTOTYPE_REPUBLISH_S:  # a (re)started tracker needs it
+            outputs.append((self._keys_prototype, self._proto_msg("current", now)))
         outputs += self._enhance(track, now)
         det = self.stage.detect(pixels, aux)
         self._remember(self._dets, frame_seq, det)
@@ -143,9 +149,11 @@ class DetectionLogic:
         cands = [CandidateMsg(box=tuple(float(v) for v in c.box), score=float(c.score),
                               similarity=float(res.scores[i])) for i, c in enumerate(det.candidates)]
         self._seq += 1
+        feats = np.ascontiguousarray(det.features, dtype="<f4")
         outputs.append((self._keys_detections, Detections(
             frame_width=w, frame_height=h, candidates=cands, best=res.index, prototype_version=self.version,
-            latency_ms=(time.perf_counter() - t0) * 1e3, seq=self._seq, stamp=now, frame_seq=frame_seq)))
+            latency_ms=(time.perf_counter() - t0) * 1e3, features=feats.tobytes(),
+            feature_dims=int(self.descriptor.dim), seq=self._seq, stamp=now, frame_seq=frame_seq)))
         return outputs
 
     _keys_detections = ""

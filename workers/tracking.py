@@ -1,47 +1,73 @@
 """Kalman tracking worker: `python -m workers.tracking`.
 
-Per frame: the correlation-filter tracker with confidence c_t and the confidence-aware Kalman
-filter (Algorithm 1), driven by the tracking state machine (detect -> track -> predict -> plan).
-Acquisition and re-detection come from the detection worker's `Detections` (its best match
-above eta_s); the tracker is initialised on the exact frame the match was made on and caught up
-over the frames since. The tracker's appearance term is the detection worker's similarity of the
-candidate that overlaps the tracked box. Publishes one `TrackState` per frame.
+Runs the *same* OA-VAT online loop as the lock-step benchmarks (`algorithms.pipeline.
+OAVATPipeline`, Algorithm 1: correlation-filter tracker with confidence c_t, confidence-aware
+Kalman filter, drift correction, local-then-global re-detection, phases detect -> track ->
+predict -> plan), fed with the detection worker's candidates and features instead of running the
+segmenter and descriptor itself:
+
+- `Detections` from the detection worker (boxes + descriptor features of one frame) are handed to
+  the pipeline for the next frame it sees (`step(..., detections=...)`); frames without fresh
+  detections run the tracker alone, as the lock-step pipeline does between detector frames;
+- the prototype is the detection worker's: a new target version starts over, EMA updates (made
+  there, off this hot path) replace the vector; this worker never updates it itself. The
+  detection worker republishes its prototype every second, so a restarted tracker picks it up;
+- the yaw rate the service actually commanded (`cmd/velocity`) drives the pipeline's
+  ego-rotation compensation, not the pipeline's own (unused) action.
+
+Publishes one `TrackState` per frame.
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
-from collections import OrderedDict
 from typing import Any, Optional
 
 import numpy as np
 
-from algorithms.pipeline import TrackingStage
+from algorithms.perception.prototype import Prototype
+from algorithms.pipeline import Detections as FrameDetections, OAVATPipeline, PipelineConfig
 from algorithms.tracking.kalman import KalmanConfig
-from algorithms.tracking.sot import DCFConfig
-from algorithms.tracking.state_machine import Phase, StateMachineConfig, TrackStateMachine
-from algorithms.types import iou_matrix
-from protocol import Detections, FrameDecoder, Keys, MessageDecoder, PrototypeUpdate, TrackState
+from algorithms.tracking.state_machine import StateMachineConfig
+from algorithms.types import Candidate
+from protocol import Detections, FrameDecoder, Keys, MessageDecoder, PrototypeUpdate, TrackState, VelocityCommand
+from workers.components import make_descriptor
 from workers.runtime import Input, Output, worker_main
+
+
+class _NoSegmenter:
+    """The detection worker segments; the pipeline here only ever gets injected detections."""
+
+    def segment(self, image_rgb: np.ndarray, aux: Any = None) -> list[Candidate]:
+        raise RuntimeError("the tracking worker does not segment: detections come from the detection worker")
+
+
+def to_frame_detections(msg: Detections, dim: int) -> FrameDetections:
+    """Wire `Detections` -> the pipeline's detections (boxes px, features (N, D) float32)."""
+    n = len(msg.candidates)
+    cands = [Candidate(np.asarray(c.box, dtype=np.float64), None, float(c.score)) for c in msg.candidates]
+    if msg.feature_dims != dim or len(msg.features) != n * dim * 4:
+        raise ValueError(f"detections carry {msg.feature_dims}-D features ({len(msg.features)} bytes) "
+                         f"for {n} candidates; the prototype is {dim}-D")
+    feats = np.frombuffer(msg.features, dtype="<f4").reshape(n, dim) if n else np.zeros((0, dim), np.float32)
+    return FrameDetections(cands, feats.astype(np.float32))
 
 
 class TrackingLogic:
     name = "tracking"
     trigger = "frame"
 
-    def __init__(self, kalman_mode: str = "confidence", eta_c: float = 0.5, plan_after: int = 10,
-                 give_up_after: int = 300, history: int = 32, max_detection_lag: int = 12) -> None:
-        self.eta_c = eta_c
-        self.stage = TrackingStage(DCFConfig(), KalmanConfig(mode=kalman_mode, eta_c=eta_c))
-        self.stage.tracker.appearance = self._appearance
-        self.sm = TrackStateMachine(StateMachineConfig(plan_after=plan_after, give_up_after=give_up_after))
-        self.frames: OrderedDict[int, tuple[float, np.ndarray]] = OrderedDict()
-        self.history = history
+    def __init__(self, config: Optional[PipelineConfig] = None, descriptor: str = "hsv",
+                 descriptor_weights: str = "", max_detection_lag: int = 6) -> None:
+        base = config or PipelineConfig()
+        # EMA is the detection worker's job; this copy of the prototype only follows its updates
+        self.config = dataclasses.replace(base, ema=dataclasses.replace(base.ema, mode="none"))
+        self.descriptor = make_descriptor(descriptor, descriptor_weights)
         self.max_detection_lag = max_detection_lag
-        self._det: Optional[Detections] = None
+        self.pipeline: Optional[OAVATPipeline] = None
+        self._version = -1  # the detection worker's target version the pipeline tracks
         self._used_det = -1
-        self._last_stamp: Optional[float] = None
-        self._current_seq = -1
         self._seq = 0
         self._key_state = ""
 
@@ -52,83 +78,50 @@ class TrackingLogic:
     def inputs(self, keys: Keys) -> dict[str, Input]:
         return {"frame": Input(keys.frame, FrameDecoder()),
                 "detections": Input(keys.detections, MessageDecoder(Detections)),
+                "command": Input(keys.cmd_velocity, MessageDecoder(VelocityCommand)),
                 "prototype": Input(keys.prototype, MessageDecoder(PrototypeUpdate), policy="fifo")}
 
     def on_event(self, name: str, msg: Any, now: float) -> list[Output]:
-        if name == "prototype" and msg.source == "offline":  # a new target: start over
-            self.sm.reset()
-            self.stage.kalman.clear()
-            self._used_det = -1
+        if name != "prototype":
+            return []
+        vec = np.frombuffer(msg.vector, dtype="<f4").astype(np.float32)
+        if self.pipeline is None or msg.version != self._version:
+            # a new target (or we were restarted): start over on the detection worker's prototype
+            proto = Prototype(vec, msg.descriptor or self.descriptor.name, {"version": msg.version})
+            self.pipeline = OAVATPipeline(self.config, proto, _NoSegmenter(), self.descriptor)
+            self._version, self._used_det = msg.version, -1
+        else:
+            self.pipeline.detection.updater.set_vector(vec)
         return []
-
-    def _appearance(self, frame: np.ndarray, box: np.ndarray) -> Optional[float]:
-        det = self._det
-        if det is None or self._current_seq - det.frame_seq > 3:
-            return None  # no recent appearance evidence: PSR alone decides
-        if not det.candidates:
-            return 0.0  # nothing of the category where we look: occluded or gone
-        boxes = np.array([c.box for c in det.candidates], dtype=np.float64)
-        ious = iou_matrix(box, boxes)[0]
-        j = int(np.argmax(ious))
-        return float(det.candidates[j].similarity) if ious[j] >= 0.3 else 0.0
-
-    def _acquire(self, det: Detections) -> bool:
-        """Initialise on the detection's own frame, then catch up to the present."""
-        stored = self.frames.get(det.frame_seq)
-        if stored is None or det.best is None:
-            return False
-        self.stage.acquire(stored[1], np.asarray(det.candidates[det.best].box, dtype=np.float64))
-        prev = stored[0]
-        for seq, (stamp, pixels) in self.frames.items():
-            if seq > det.frame_seq and seq != self._current_seq:
-                self.stage.track(pixels, max(stamp - prev, 0.0))
-                prev = stamp
-        self._catchup_stamp = prev
-        return True
 
     def step(self, trigger: Any, latest: dict[str, Any], now: float) -> list[Output]:
         t0 = time.perf_counter()
         header, pixels = trigger
-        seq, stamp = header.frame_seq, header.stamp
-        self._current_seq = seq
-        self.frames[seq] = (stamp, pixels)
-        while len(self.frames) > self.history:
-            self.frames.popitem(last=False)
-        dt = 0.0 if self._last_stamp is None else max(stamp - self._last_stamp, 0.0)
-        self._last_stamp = stamp
-        det = latest.get("detections")
-        self._det = det
-        phase = self.sm.phase
-        conf = 0.0
-        if phase == Phase.TRACK:
-            out = self.stage.track(pixels, dt)
-            conf = out.confidence
-            events = self.sm.step(confident=conf >= self.eta_c)
-        else:
-            matched = False
-            fresh = (det is not None and det.best is not None and det.frame_seq > self._used_det
-                     and seq - det.frame_seq <= self.max_detection_lag)
-            if fresh and self._acquire(det):
-                self._used_det = det.frame_seq
-                matched, conf = True, 1.0
-                self.stage.track(pixels, max(stamp - self._catchup_stamp, 0.0))
-            elif self.stage.kalman.initialized:
-                self.stage.coast(dt)
-            events = self.sm.step(matched=matched)
-            if self.sm.phase == Phase.DETECT and phase != Phase.DETECT:
-                self.stage.kalman.clear()
-        box = self.stage.kalman.box
-        kalman = None
-        if box is not None:
-            kalman = tuple(float(v) for v in np.concatenate([box, self.stage.kalman.velocity]))
-        self._seq += 1
+        seq = header.frame_seq
         h, w = pixels.shape[:2]
-        state = TrackState(
-            phase=self.sm.phase.value, frame_width=w, frame_height=h,
-            box=None if box is None else tuple(float(v) for v in box), confidence=float(conf), kalman=kalman,
-            lost_frames=self.sm.lost_frames, events=[f"{e.src.value}->{e.dst.value}:{e.reason}" for e in events],
-            latency_ms=(time.perf_counter() - t0) * 1e3, seq=self._seq, stamp=now, frame_seq=seq)
-        return [(self._key_state, state)]
+        if self.pipeline is None:  # no target yet
+            self._seq += 1
+            return [(self._key_state, TrackState(phase="detect", frame_width=w, frame_height=h,
+                                                 seq=self._seq, stamp=now, frame_seq=seq))]
+        det_msg: Optional[Detections] = latest.get("detections")
+        dets = None
+        if (det_msg is not None and det_msg.frame_seq > self._used_det
+                and seq - det_msg.frame_seq <= self.max_detection_lag):
+            dets = to_frame_detections(det_msg, self.pipeline.detection.prototype.size)
+            self._used_det = det_msg.frame_seq
+        cmd: Optional[VelocityCommand] = latest.get("command")
+        yaw = cmd.yaw_rate if cmd is not None and cmd.source in ("track", "plan") else 0.0
+        res = self.pipeline.step(pixels, header.stamp, detections=dets, executed_yaw_rate=yaw)
+        kf = self.pipeline.tracking.kalman
+        box = kf.box
+        kalman = None if box is None else tuple(float(v) for v in np.concatenate([box, kf.velocity]))
+        self._seq += 1
+        return [(self._key_state, TrackState(
+            phase=res.phase.value, frame_width=w, frame_height=h,
+            box=None if box is None else tuple(float(v) for v in box), confidence=float(res.confidence),
+            kalman=kalman, lost_frames=self.pipeline.state.lost_frames,
+            events=[f"{e.src.value}->{e.dst.value}:{e.reason}" for e in res.events],
+            latency_ms=(time.perf_counter() - t0) * 1e3, seq=self._seq, stamp=now, frame_seq=seq))]
 
 
 def _args(p: argparse.ArgumentParser) -> None:
@@ -136,10 +129,18 @@ def _args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--eta-c", type=float, default=0.5)
     p.add_argument("--plan-after", type=int, default=10, help="lost frames before the PLAN phase")
     p.add_argument("--give-up-after", type=int, default=300)
+    p.add_argument("--descriptor", default="hsv", choices=["hsv", "dinov3"])
+    p.add_argument("--descriptor-weights", default="")
+    p.add_argument("--camera-hfov-deg", type=float, default=70.2,
+                   help="horizontal FOV for ego-rotation compensation (Tello 70.2; 0 = off)")
 
 
 def _make(args: argparse.Namespace) -> TrackingLogic:
-    return TrackingLogic(args.kalman, args.eta_c, args.plan_after, args.give_up_after).bind(Keys(args.vehicle))
+    base = PipelineConfig()
+    cfg = dataclasses.replace(base, eta_c=args.eta_c, camera_hfov_deg=args.camera_hfov_deg,
+                              kalman=dataclasses.replace(base.kalman, mode=args.kalman),
+                              state=StateMachineConfig(plan_after=args.plan_after, give_up_after=args.give_up_after))
+    return TrackingLogic(cfg, args.descriptor, args.descriptor_weights).bind(Keys(args.vehicle))
 
 
 def main(argv: Optional[list[str]] = None) -> int:

@@ -83,6 +83,13 @@ class PrototypeUpdater:
     def vector(self) -> np.ndarray:
         return self._vec.astype(np.float32)
 
+    def set_vector(self, vector: np.ndarray) -> None:
+        """Adopt a prototype updated elsewhere (the detection worker's EMA); the anchor stays."""
+        v = np.asarray(vector, dtype=np.float64).reshape(-1)
+        if v.shape != self._vec.shape or not np.all(np.isfinite(v)):
+            raise ValueError(f"prototype must be a finite ({self._vec.shape[0]},) vector, got shape {v.shape}")
+        self._vec = l2_normalize(v)
+
     @property
     def anchor(self) -> np.ndarray:
         """The offline prototype (D,) float32, never updated."""

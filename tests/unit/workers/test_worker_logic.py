@@ -58,28 +58,61 @@ def test_detection_refuses_bad_reference_and_matches_the_target():
     assert best.similarity > max(c.similarity for i, c in enumerate(det.candidates) if i != det.best)
 
 
-def test_tracking_acquires_on_the_detection_frame_and_tracks():
+def _detections(d: DetectionLogic, seq: int, img, labels):
+    lab = CategoryLabels(width=W, height=H, data=labels.tobytes(), frame_seq=seq)
+    (_, det), = [o for o in d.step(lab, {"frame": _frame(seq, img)}, seq / 15) if o[0] == KEYS.detections]
+    return det
+
+
+def test_tracking_runs_the_pipeline_on_the_detection_workers_candidates():
+    d = DetectionLogic("sim", "hsv").bind(KEYS)
+    ok, _, outs = d.on_query("target", _cutout(), 0.0)
+    proto_msg = outs[0][1]
     t = TrackingLogic().bind(KEYS)
-    img, _ = _scene(100)
+    img, labels = _scene(100)
     (key, st), = t.step(_frame(1, img), {}, 0.0)
-    assert st.phase == "detect" and st.box is None
-    det = Detections(frame_width=W, frame_height=H, candidates=[CandidateMsg(box=(100, 70, 16, 60), similarity=0.9)],
-                     best=0, frame_seq=1)
-    for seq in range(2, 12):
-        img, _ = _scene(100 + seq)
-        (_, st), = t.step(_frame(seq, img), {"detections": det}, seq / 15)
-    assert st.phase == "track" and st.kalman is not None and len(st.kalman) == 8
-    assert abs(st.box[0] - 111) < 4
+    assert key == KEYS.track_state and st.phase == "detect" and st.box is None  # no target yet
+    t.on_event("prototype", proto_msg, 0.0)
+    states = []
+    for seq in range(2, 14):
+        img, labels = _scene(96 + 2 * seq)
+        latest = {"detections": _detections(d, seq, img, labels)} if seq % 2 == 0 else {}  # detector at half rate
+        (_, st), = t.step(_frame(seq, img), latest, seq / 15)
+        states.append(st)
+    assert states[0].events and states[0].events[0].startswith("detect->track")
+    assert all(s.phase == "track" for s in states)
+    assert st.kalman is not None and len(st.kalman) == 8
+    assert abs(st.box[0] - (96 + 2 * 13)) < 4, "on the red person, not the blue one at x=30"
     assert st.kalman[4] > 0, "moving right: positive x velocity"
 
 
-def test_new_offline_prototype_resets_tracking():
+def test_detections_with_features_of_another_size_are_refused():
+    d = DetectionLogic("sim", "hsv").bind(KEYS)
+    _, _, outs = d.on_query("target", _cutout(), 0.0)
     t = TrackingLogic().bind(KEYS)
-    t.sm.step(matched=True)
-    assert t.sm.phase.value == "track"
-    from protocol import PrototypeUpdate
-    t.on_event("prototype", PrototypeUpdate(version=2, dims=1, vector=b"\0\0\0\0", source="offline"), 0.0)
-    assert t.sm.phase.value == "detect"
+    t.on_event("prototype", outs[0][1], 0.0)
+    img, labels = _scene(100)
+    det = _detections(d, 1, img, labels)
+    import msgspec
+    bad = msgspec.structs.replace(det, feature_dims=det.feature_dims + 1)
+    with pytest.raises(ValueError, match="features"):
+        t.step(_frame(2, img), {"detections": bad}, 0.1)
+
+
+def test_new_offline_prototype_resets_tracking():
+    d = DetectionLogic("sim", "hsv").bind(KEYS)
+    _, _, outs = d.on_query("target", _cutout(), 0.0)
+    t = TrackingLogic().bind(KEYS)
+    t.on_event("prototype", outs[0][1], 0.0)
+    first = t.pipeline
+    img, labels = _scene(100)
+    t.step(_frame(1, img), {"detections": _detections(d, 1, img, labels)}, 0.1)
+    assert t.pipeline.phase.value == "track"
+    t.on_event("prototype", outs[0][1], 0.15)  # the same target republished: nothing restarts
+    assert t.pipeline is first
+    _, _, outs2 = d.on_query("target", _cutout((40, 200, 40)), 0.2)  # set-target again: version 2
+    t.on_event("prototype", outs2[0][1], 0.2)
+    assert t.pipeline is not first and t.pipeline.phase.value == "detect"
 
 
 def test_planner_plans_replans_gives_up_and_abandons():
