@@ -4,16 +4,19 @@
 
 Feeds 960x720 H.264 (libx264 zerolatency, Tello-style 1460-byte datagrams) over loopback UDP
 at `--fps` into the real service (UDP source, decoder thread, Zenoh fan-out, command merge)
-with a real tracking worker process, fed by a colour-threshold detector process-side so the
-worker really tracks. Three runs, side by side on the same stream:
+with a real tracking worker process, fed at 10 Hz by a colour-threshold detector with the real
+CPU descriptor (standing in for the detection worker), so the worker really tracks. Three runs, side by side on the same stream:
 
 1. async: the service as deployed; latency = last datagram of a frame -> its command sent;
 2. stall: the same, with the tracking worker frozen (SIGSTOP) for `--stall-seconds` mid-run;
 3. sync: the paper's shape, one loop that receives, decodes, tracks (correlation filter +
-   Kalman + PID) and commands, frame by frame.
+   Kalman + PID) and commands, frame by frame (the cheapest synchronous loop: tracker only);
+4. sync+plan: the same loop also running the diffusion planner in line every 10 frames, as a
+   synchronous design does while the target is lost.
 
 Prints a table and, last, one JSON object: p50_ms, p99_ms, commands_per_frame, stall_p99_ms,
-stall_commands_per_frame, sync_p50_ms, sync_p99_ms, sync_ratio_p99 (sync / async), ...
+stall_commands_per_frame, sync_p50_ms, sync_p99_ms, sync_ratio_p99 (sync / async),
+sync_recovery_p99_ms, sync_recovery_ratio_p99, ...
 """
 from __future__ import annotations
 
@@ -31,7 +34,7 @@ from typing import Optional
 import cv2
 import numpy as np
 
-from protocol import CandidateMsg, Detections, FrameDecoder, Keys, encode
+from protocol import CandidateMsg, Detections, FrameDecoder, Keys, PrototypeUpdate, encode
 from protocol.bus import BusConfig, free_tcp_port, open_session
 from service.app import percentile
 from service.config import load_config
@@ -93,26 +96,38 @@ class Sender(threading.Thread):
 
 
 def detector_thread(bus: BusConfig, keys: Keys, stop: threading.Event, rate_hz: float = 10.0) -> threading.Thread:
-    """Publishes Detections for the latest frame at `rate_hz` (a detection worker's pace)."""
+    """Stands in for the detection worker at its pace (`rate_hz`): the red box by colour, described
+    by the real CPU descriptor; the first box becomes the target's prototype (republished each
+    second, as the detection worker does), so the tracking worker really tracks."""
+    from algorithms.perception.descriptor import HSVStripeDescriptor
+    from algorithms.types import Candidate
+
     def run() -> None:
         session = open_session(bus)
         latest: list = [None]
         dec = FrameDecoder()
+        desc = HSVStripeDescriptor()
         session.declare_subscriber(keys.frame, lambda s: latest.__setitem__(0, s.payload.to_bytes()))
-        seq = 0
+        seq, proto, last_proto = 0, None, -1e9
         while not stop.wait(1.0 / rate_hz):
-            if latest[0] is None:
-                continue
-            got = dec.decode(latest[0])
+            got = dec.decode(latest[0]) if latest[0] is not None else None
             if got is None:
                 continue
             header, pixels = got
             box = red_box(pixels)
-            cands = [CandidateMsg(box=box, similarity=0.9)] if box else []
+            feats = desc.describe(pixels, [Candidate(np.asarray(box))]) if box else np.zeros((0, desc.dim), np.float32)
+            if box and proto is None:
+                proto = feats[0].astype("<f4")
+            if proto is not None and time.monotonic() - last_proto > 1.0:
+                last_proto = time.monotonic()
+                session.put(keys.prototype, encode(PrototypeUpdate(version=1, dims=desc.dim, vector=proto.tobytes(),
+                                                                   source="current", descriptor=desc.name)))
+            cands = [CandidateMsg(box=box, similarity=float(feats[0] @ proto))] if box else []
             seq += 1
             session.put(keys.detections, encode(Detections(
                 frame_width=header.width, frame_height=header.height, candidates=cands,
-                best=0 if cands else None, seq=seq, frame_seq=header.frame_seq)))
+                best=0 if cands else None, features=np.ascontiguousarray(feats, "<f4").tobytes(),
+                feature_dims=desc.dim, seq=seq, frame_seq=header.frame_seq)))
         session.close()
     t = threading.Thread(target=run, name="hotloop-detector", daemon=True)
     t.start()
@@ -173,8 +188,10 @@ async def run_service(frames: list[list[bytes]], fps: float, seconds: float,
             det.join(timeout=2)
 
 
-def run_sync(frames: list[list[bytes]], fps: float, seconds: float) -> dict:
-    """The paper's shape: receive, decode, track, command, all in one loop."""
+def run_sync(frames: list[list[bytes]], fps: float, seconds: float, planner=None, replan_every: int = 10) -> dict:
+    """The paper's shape: receive, decode, track, command, all in one loop. With `planner`, the
+    loop also plans in line every `replan_every` frames, as a synchronous design does while the
+    target is lost (our real diffusion planner, shipped checkpoint)."""
     import av
 
     from algorithms.control.follow import FollowController
@@ -225,6 +242,9 @@ def run_sync(frames: list[list[bytes]], fps: float, seconds: float) -> dict:
             else:
                 kbox = stage.track(small, dt).filtered_box
             action = ctrl.act(kbox, (320, 240), max(dt, 1e-3))
+            if planner is not None and len(lat) % replan_every == 0:
+                planner.plan(cv2.resize(small, (160, 120), interpolation=cv2.INTER_AREA),
+                             np.array([0.6, 0.5, 0.1, 0.3]), seed=len(lat))
             to_rc(action, rc_cfg)
             lat.append((time.monotonic() - t_arr) * 1e3)
     sock.close()
@@ -256,8 +276,11 @@ def main(argv: Optional[list[str]] = None) -> int:
     stall_total = max(args.stall_seconds + 3.0, min(args.seconds, 8.0))
     print(f"[2/3] async service with the tracking worker frozen for {args.stall_seconds:.1f} s ...", flush=True)
     s = uvloop.run(run_service(frames, args.fps, stall_total, (1.5, args.stall_seconds)))
-    print(f"[3/3] synchronous baseline (decode + track + command in one loop) ...", flush=True)
+    print("[3/4] synchronous baseline (decode + track + command in one loop) ...", flush=True)
     b = run_sync(frames, args.fps, args.seconds)
+    print("[4/4] synchronous baseline planning in line every 10 frames (recovery) ...", flush=True)
+    from workers.planner import load_planner
+    r = run_sync(frames, args.fps, min(args.seconds, 10.0), planner=load_planner(""))
     out = {
         "fps": args.fps, "seconds": args.seconds, "width": W, "height": H,
         "p50_ms": a["p50_ms"], "p90_ms": a["p90_ms"], "p99_ms": a["p99_ms"], "max_ms": a["max_ms"],
@@ -269,12 +292,16 @@ def main(argv: Optional[list[str]] = None) -> int:
         "sync_p50_ms": b["p50_ms"], "sync_p99_ms": b["p99_ms"], "sync_max_ms": b["max_ms"],
         "sync_commands_per_frame": b["commands"] / b["frames_sent"] if b["frames_sent"] else 0.0,
         "sync_ratio_p99": b["p99_ms"] / a["p99_ms"] if a["p99_ms"] else 0.0,
+        "sync_recovery_p50_ms": r["p50_ms"], "sync_recovery_p99_ms": r["p99_ms"],
+        "sync_recovery_ratio_p99": r["p99_ms"] / a["p99_ms"] if a["p99_ms"] else 0.0,
         "phases": a["phases"], "cpu_count": os.cpu_count(),
     }
-    print(f"{'run':<8}{'p50 ms':>9}{'p99 ms':>9}{'max ms':>9}{'cmd/frame':>11}")
-    for name, r, cpf in (("async", a, out["commands_per_frame"]), ("stall", s, out["stall_commands_per_frame"]),
-                         ("sync", b, out["sync_commands_per_frame"])):
-        print(f"{name:<8}{r['p50_ms']:>9.2f}{r['p99_ms']:>9.2f}{r['max_ms']:>9.2f}{cpf:>11.3f}")
+    print(f"{'run':<10}{'p50 ms':>9}{'p99 ms':>9}{'max ms':>9}{'cmd/frame':>11}")
+    rows = (("async", a, out["commands_per_frame"]), ("stall", s, out["stall_commands_per_frame"]),
+            ("sync", b, out["sync_commands_per_frame"]),
+            ("sync+plan", r, r["commands"] / r["frames_sent"] if r["frames_sent"] else 0.0))
+    for name, row, cpf in rows:
+        print(f"{name:<10}{row['p50_ms']:>9.2f}{row['p99_ms']:>9.2f}{row['max_ms']:>9.2f}{cpf:>11.3f}")
     if args.json:
         print(json.dumps(out))
     return 0
