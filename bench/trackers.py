@@ -94,20 +94,15 @@ class _OAVAT:
         from algorithms.perception.descriptor import HSVStripeDescriptor
         from algorithms.perception.ema import EMAConfig
         from algorithms.perception.prototype import build_prototype
-        from algorithms.perception.segmenter import LabelImageSegmenter
+        from algorithms.perception.segmenter import GivenTarget, LabelImageSegmenter
         from algorithms.pipeline import OAVATPipeline, PipelineConfig
         from algorithms.tracking.kalman import KalmanConfig
         from algorithms.types import Candidate, box_from_mask
         from service.sim_drone import reference_with_mask
 
         rgb, mask = reference_with_mask(world)
-
-        class _Given:
-            def segment(self, image, aux=None):
-                return [Candidate(box_from_mask(mask), mask)]
-
         desc = HSVStripeDescriptor()
-        proto = build_prototype(rgb, _Given(), desc, augment=self.augment)
+        proto = build_prototype(rgb, GivenTarget(Candidate(box_from_mask(mask), mask)), desc, augment=self.augment)
         base = PipelineConfig()
         cfg = dataclasses.replace(base, augment=self.augment,
                                   ema=dataclasses.replace(base.ema, mode=self.ema),

@@ -18,15 +18,8 @@ from typing import Optional
 import numpy as np
 
 from algorithms.perception.prototype import AmbiguousTargetError, NoTargetError, build_prototype
+from algorithms.perception.segmenter import GivenTarget
 from workers.components import DESCRIPTORS, decode_reference, make_descriptor, make_segmenter
-
-
-class _Given:
-    def __init__(self, target) -> None:
-        self.target = target
-
-    def segment(self, image, aux=None):
-        return [self.target]
 
 
 def main(argv: Optional[list[str]] = None) -> int:
@@ -73,7 +66,7 @@ def main(argv: Optional[list[str]] = None) -> int:
         return extra
 
     try:
-        seg0 = _Given(cut0) if cut0 is not None else segmenter
+        seg0 = GivenTarget(cut0) if cut0 is not None else segmenter
         proto = build_prototype(rgb0, seg0, descriptor, box=box if cut0 is None else None,
                                 augment=not args.no_augment, extra_views=extra_views if extra else None)
     except AmbiguousTargetError as exc:

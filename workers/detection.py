@@ -18,6 +18,7 @@ import numpy as np
 
 from algorithms.perception.ema import EMAConfig
 from algorithms.perception.prototype import Prototype, build_prototype
+from algorithms.perception.segmenter import GivenTarget
 from algorithms.pipeline import Detections as StageDetections, DetectionStage
 from algorithms.types import Candidate
 from protocol import (CandidateMsg, CategoryLabels, Detections, FrameDecoder, Keys, MessageDecoder,
@@ -28,16 +29,6 @@ from workers.runtime import Input, Output, worker_main
 log = logging.getLogger(__name__)
 
 PROTOTYPE_REPUBLISH_S = 1.0
-
-
-class _GivenTarget:
-    """A 'segmenter' that returns the one candidate already known (cut-out references)."""
-
-    def __init__(self, target: Candidate) -> None:
-        self.target = target
-
-    def segment(self, image_rgb: np.ndarray, aux: Any = None) -> list[Candidate]:
-        return [self.target]
 
 
 class DetectionLogic:
@@ -78,7 +69,7 @@ class DetectionLogic:
         (NoTargetError, AmbiguousTargetError, undecodable image) with a clear message."""
         rgb, target = decode_reference(payload)
         if target is not None:  # a cut-out: its alpha is the mask, nothing to segment
-            proto = build_prototype(rgb, _GivenTarget(target), self.descriptor, augment=self.augment)
+            proto = build_prototype(rgb, GivenTarget(target), self.descriptor, augment=self.augment)
         elif self.segmenter_name == "sim":
             raise ValueError("with the simulator's segmenter the reference must be a cut-out PNG "
                              "(alpha = target mask)")

@@ -28,10 +28,16 @@ log = logging.getLogger(__name__)
 DEFAULT_CHECKPOINT = FsPath(__file__).resolve().parents[1] / "algorithms" / "planning" / "weights" / "planner.pt"
 
 
-def load_planner(checkpoint: str, steps: Optional[int] = None):
-    """The diffusion planner from `checkpoint` ("" = the shipped one); "straight" = baseline."""
+def load_planner(checkpoint: str, steps: Optional[int] = None, threads: Optional[int] = 1):
+    """The diffusion planner from `checkpoint` ("" = the shipped one); "straight" = baseline.
+
+    `threads`: torch intra-op threads. One is the default: on a loaded 2-core machine two threads
+    made a 20 ms plan take up to ~0.4 s (p95), long enough to look like a stalled worker."""
     if checkpoint == "straight":
         return StraightLinePlanner()
+    if threads:
+        import torch
+        torch.set_num_threads(threads)
     path = FsPath(checkpoint) if checkpoint else DEFAULT_CHECKPOINT
     return DiffusionPlanner.load(path, num_steps=steps)
 
@@ -110,10 +116,11 @@ def _args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ddim-steps", type=int, default=None)
     p.add_argument("--replan-every", type=int, default=10)
     p.add_argument("--max-plans", type=int, default=5)
+    p.add_argument("--threads", type=int, default=1, help="torch threads for inference")
 
 
 def _make(args: argparse.Namespace) -> PlannerLogic:
-    return PlannerLogic(load_planner(args.checkpoint, args.ddim_steps), args.replan_every,
+    return PlannerLogic(load_planner(args.checkpoint, args.ddim_steps, args.threads), args.replan_every,
                         args.max_plans).bind(Keys(args.vehicle))
 
 

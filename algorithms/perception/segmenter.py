@@ -42,7 +42,7 @@ import numpy as np
 
 from algorithms.types import Candidate, box_from_mask, validate_image, xyxy_to_xywh
 
-__all__ = ["Segmenter", "LabelImageSegmenter", "YoloESegmenter", "HOGPersonDetector", "SSDPersonDetector",
+__all__ = ["Segmenter", "GivenTarget", "LabelImageSegmenter", "YoloESegmenter", "HOGPersonDetector", "SSDPersonDetector",
            "OptionalDependencyError"]
 
 log = logging.getLogger(__name__)
@@ -57,6 +57,17 @@ class Segmenter(Protocol):
     """``segment(image_rgb (H,W,3) uint8, aux=None) -> list[Candidate]``; blocking."""
 
     def segment(self, image_rgb: np.ndarray, aux: Any = None) -> list[Candidate]: ...
+
+
+class GivenTarget:
+    """A "segmenter" that returns one candidate already known: a reference image's cut-out mask
+    or an operator's box. Lets `build_prototype` keep the mask through its flips."""
+
+    def __init__(self, target: Candidate) -> None:
+        self.target = target
+
+    def segment(self, image_rgb: np.ndarray, aux: Any = None) -> list[Candidate]:
+        return [self.target]
 
 
 class LabelImageSegmenter:

@@ -128,7 +128,8 @@ class DiffusionPlanner:
         img = _check_image(image_rgb, cfg.image_width, cfg.image_height)
         box = _check_box(box_norm) if self.uses_box else None
         gen = torch.Generator(device="cpu").manual_seed(int(seed) if seed is not None else int(self._rng.integers(2 ** 62)))
-        img_t = torch.from_numpy(np.ascontiguousarray(img))[None].to(self.device)
+        img = np.ascontiguousarray(img) if img.flags.writeable else img.copy()  # wire frames are read-only
+        img_t = torch.from_numpy(img)[None].to(self.device)
         box_t = None if box is None else torch.from_numpy(box.astype(np.float32))[None].to(self.device)
         with torch.inference_mode():
             x = self.model.sample(img_t, box_t, self.num_steps, generator=gen)

@@ -13,6 +13,7 @@ import threading
 import time
 
 import pytest
+from conftest import wait_for
 
 from protocol import FrameDecoder, TrackState, encode
 from protocol.bus import BusConfig, free_tcp_port, open_session
@@ -21,14 +22,6 @@ from service.daemon import assemble
 from workers.planner import DEFAULT_CHECKPOINT
 
 pytestmark = pytest.mark.slow
-
-
-async def _wait(predicate, timeout, what):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        await asyncio.sleep(0.05)
 
 
 def test_planner_worker_killed_mid_plan():
@@ -64,14 +57,14 @@ def test_planner_worker_killed_mid_plan():
         t = threading.Thread(target=fake_tracker, daemon=True)
         try:
             w = st.supervisor.workers["planner"]
-            await _wait(lambda: w.state == "running", 60, "planner up")
+            await wait_for(lambda: w.state == "running", 60, "planner up")
             await asyncio.to_thread(asm.start_source)
             t.start()
-            await _wait(lambda: any(s == "plan" for _, s, _ in sources), 30, "following a plan")
+            await wait_for(lambda: any(s == "plan" for _, s, _ in sources), 30, "following a plan")
             os.kill(w.proc.pid, signal.SIGKILL)
             t_kill = time.monotonic()
-            await _wait(lambda: w.restarts == 1 and w.state == "running", 60, "planner restarted")
-            await _wait(lambda: any(tt > time.monotonic() - 0.5 and s == "plan" for tt, s, _ in sources[-10:]),
+            await wait_for(lambda: w.restarts == 1 and w.state == "running", 60, "planner restarted")
+            await wait_for(lambda: any(tt > time.monotonic() - 0.5 and s == "plan" for tt, s, _ in sources[-10:]),
                         30, "planning again")
             after = [x for x in sources if x[0] > t_kill]
             gaps = [b[0] - a[0] for a, b in zip(after, after[1:])]

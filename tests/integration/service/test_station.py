@@ -14,6 +14,7 @@ import time
 
 import msgspec
 import pytest
+from conftest import wait_for
 
 from protocol import Keys, OperatorRequest, encode
 from protocol.auth import make_request
@@ -35,14 +36,6 @@ def _cfg(**extra):
     return load_config(env={}, overrides=ov)
 
 
-async def _wait(predicate, timeout, what):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        await asyncio.sleep(0.05)
-
-
 def test_station_with_workers_survives_sigkill_and_refuses_bad_credentials():
     async def scenario():
         cfg = _cfg()
@@ -53,7 +46,7 @@ def test_station_with_workers_survives_sigkill_and_refuses_bad_credentials():
         st.on_command = lambda msg, action: sources.append((time.monotonic(), msg.source, msg.reason))
         await st.start()
         try:
-            await _wait(lambda: all(w.state == "running" for w in sup.workers.values()), 60, "workers up")
+            await wait_for(lambda: all(w.state == "running" for w in sup.workers.values()), 60, "workers up")
             ref = reference_cutout(asm.sim_drone.world)
             # no credential / wrong secret: refused, nothing changes
             bad = await asyncio.to_thread(request, bus, cfg.vehicle, "set_target", "wrong-secret", ref, 20.0)
@@ -76,7 +69,7 @@ def test_station_with_workers_survives_sigkill_and_refuses_bad_credentials():
             status = await asyncio.to_thread(request, bus, cfg.vehicle, "status", SECRET, b"", 10.0)
             assert status.ok and status.status["target_set"] == "True"
             await asyncio.to_thread(asm.start_source)
-            await _wait(lambda: any(src == "track" for _, src, _ in sources), 30, "tracking commands")
+            await wait_for(lambda: any(src == "track" for _, src, _ in sources), 30, "tracking commands")
             assert st._decoders["track"].total >= 2
 
             # SIGKILL the tracking worker mid-run
@@ -85,9 +78,9 @@ def test_station_with_workers_survives_sigkill_and_refuses_bad_credentials():
             n_before = len(sources)
             t_kill = time.monotonic()
             os.kill(old_pid, signal.SIGKILL)
-            await _wait(lambda: victim.proc is not None and victim.proc.pid != old_pid, 15, "restart")
-            await _wait(lambda: victim.state == "running", 60, "restarted worker healthy")
-            await _wait(lambda: any(t > time.monotonic() - 1 and src == "track" for t, src, _ in sources[-5:]),
+            await wait_for(lambda: victim.proc is not None and victim.proc.pid != old_pid, 15, "restart")
+            await wait_for(lambda: victim.state == "running", 60, "restarted worker healthy")
+            await wait_for(lambda: any(t > time.monotonic() - 1 and src == "track" for t, src, _ in sources[-5:]),
                         30, "tracking again after restart")
             after = [s for s in sources[n_before:] if s[0] > t_kill]
             # it never stopped commanding: one command per frame (15 FPS) all along
