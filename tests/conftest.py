@@ -26,14 +26,3 @@ def python_exe() -> str:
 def _no_gpu_env(monkeypatch):
     monkeypatch.setenv("CUDA_VISIBLE_DEVICES", os.environ.get("CUDA_VISIBLE_DEVICES", ""))
 
-
-async def wait_for(predicate, timeout: float, what: str, poll: float = 0.05) -> None:
-    """Await until `predicate()` is true (event-driven tests poll state, never sleep blindly)."""
-    import asyncio
-    import time
-
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        await asyncio.sleep(poll)

@@ -13,7 +13,7 @@ import threading
 import time
 
 import pytest
-from conftest import wait_for
+from asyncwait import wait_for
 
 from protocol import FrameDecoder, TrackState, encode
 from protocol.bus import BusConfig, free_tcp_port, open_session

@@ -14,7 +14,7 @@ import time
 
 import msgspec
 import pytest
-from conftest import wait_for
+from asyncwait import wait_for
 
 from protocol import Keys, OperatorRequest, encode
 from protocol.auth import make_request
