@@ -69,10 +69,7 @@ def main(argv: Optional[list[str]] = None) -> int:
         seg0 = GivenTarget(cut0) if cut0 is not None else segmenter
         proto = build_prototype(rgb0, seg0, descriptor, box=box if cut0 is None else None,
                                 augment=not args.no_augment, extra_views=extra_views if extra else None)
-    except AmbiguousTargetError as exc:
-        print(f"oavat prototype: {args.images[0]}: {exc}", file=sys.stderr)
-        return 3
-    except NoTargetError as exc:
+    except (AmbiguousTargetError, NoTargetError) as exc:  # the image is fine, the target is not clear
         print(f"oavat prototype: {args.images[0]}: {exc}", file=sys.stderr)
         return 3
     except ValueError as exc:
