@@ -28,7 +28,7 @@ log = logging.getLogger(__name__)
 DEFAULT_CHECKPOINT = FsPath(__file__).resolve().parents[1] / "algorithms" / "planning" / "weights" / "planner.pt"
 
 
-def load_planner(checkpoint: str, steps: Optional[int] = None, threads: Optional[int] = 1):
+def load_planner(checkpoint: str, steps: Optional[int] = None, threads: Optional[int] = 1, samples: int = 5):
     """The diffusion planner from `checkpoint` ("" = the shipped one); "straight" = baseline.
 
     `threads`: torch intra-op threads. One is the default: on a loaded 2-core machine two threads
@@ -39,7 +39,7 @@ def load_planner(checkpoint: str, steps: Optional[int] = None, threads: Optional
         import torch
         torch.set_num_threads(threads)
     path = FsPath(checkpoint) if checkpoint else DEFAULT_CHECKPOINT
-    return DiffusionPlanner.load(path, num_steps=steps)
+    return DiffusionPlanner.load(path, num_steps=steps, samples=samples)
 
 
 class PlannerLogic:
@@ -117,10 +117,11 @@ def _args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--replan-every", type=int, default=10)
     p.add_argument("--max-plans", type=int, default=5)
     p.add_argument("--threads", type=int, default=1, help="torch threads for inference")
+    p.add_argument("--samples", type=int, default=5, help="draws per plan, medoid kept (~35 ms for 5)")
 
 
 def _make(args: argparse.Namespace) -> PlannerLogic:
-    return PlannerLogic(load_planner(args.checkpoint, args.ddim_steps, args.threads), args.replan_every,
+    return PlannerLogic(load_planner(args.checkpoint, args.ddim_steps, args.threads, args.samples), args.replan_every,
                         args.max_plans).bind(Keys(args.vehicle))
 
 

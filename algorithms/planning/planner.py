@@ -82,17 +82,26 @@ class DiffusionPlanner:
     (set it with ``torch.set_num_threads``; 1 thread: ~21 ms for 8 DDIM steps on this CPU).
     """
 
-    def __init__(self, model: TrajectoryDiffusion, num_steps: int | None = None, device: str = "cpu") -> None:
-        """Wrap a model; ``num_steps`` DDIM steps per plan (default: the model config's)."""
+    def __init__(self, model: TrajectoryDiffusion, num_steps: int | None = None, device: str = "cpu",
+                 samples: int = 1) -> None:
+        """Wrap a model; ``num_steps`` DDIM steps per plan (default: the model config's).
+
+        ``samples`` > 1 draws that many paths per plan (one batch) and returns their medoid, the
+        sample closest to all the others: it discards the outlier modes a single draw can land in.
+        """
         self.model = model.to(device).eval()
         self.device = device
         self.num_steps = int(num_steps or model.config.num_inference_steps)
         if not 1 <= self.num_steps <= model.config.num_train_timesteps:
             raise ValueError(f"num_steps must be in [1, {model.config.num_train_timesteps}], got {self.num_steps}")
+        if samples < 1:
+            raise ValueError(f"samples must be >= 1, got {samples}")
+        self.samples = int(samples)
         self._rng = np.random.default_rng()
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str], num_steps: int | None = None, device: str = "cpu") -> "DiffusionPlanner":
+    def load(cls, path: str | os.PathLike[str], num_steps: int | None = None, device: str = "cpu",
+             samples: int = 1) -> "DiffusionPlanner":
         """Load a checkpoint written by ``algorithms.planning.checkpoint.save_checkpoint``.
 
         Raises:
@@ -100,7 +109,7 @@ class DiffusionPlanner:
         """
         from algorithms.planning.checkpoint import load_checkpoint
         model, _ = load_checkpoint(path, device=device)
-        return cls(model, num_steps=num_steps, device=device)
+        return cls(model, num_steps=num_steps, device=device, samples=samples)
 
     @property
     def uses_box(self) -> bool:
@@ -131,11 +140,33 @@ class DiffusionPlanner:
         img = np.ascontiguousarray(img) if img.flags.writeable else img.copy()  # wire frames are read-only
         img_t = torch.from_numpy(img)[None].to(self.device)
         box_t = None if box is None else torch.from_numpy(box.astype(np.float32))[None].to(self.device)
-        with torch.inference_mode():
-            x = self.model.sample(img_t, box_t, self.num_steps, generator=gen)
-        wp = x[0].cpu().numpy().astype(np.float64)
+        wp = self.sample_paths(img_t, box_t, gen)[0]
         return Path(wp, source="diffusion" if self.uses_box else "diffusion-nobox",
                     latency_ms=(time.perf_counter() - t0) * 1e3)
+
+    def sample_paths(self, images, boxes, generator) -> np.ndarray:
+        """Batched plans: images (B, H, W, 3) uint8 tensor, boxes (B, 4) tensor or None ->
+        (B, T, 2) float64 metres; with `samples` > 1 each is the medoid of that many draws."""
+        import torch
+
+        k = self.samples
+        with torch.inference_mode():
+            if k > 1:
+                images = images.repeat_interleave(k, dim=0)
+                boxes = None if boxes is None else boxes.repeat_interleave(k, dim=0)
+            x = self.model.sample(images.to(self.device), None if boxes is None else boxes.to(self.device),
+                                  self.num_steps, generator=generator)
+        paths = x.cpu().numpy().astype(np.float64)
+        if k == 1:
+            return paths
+        paths = paths.reshape(-1, k, *paths.shape[1:])
+        return np.stack([medoid(p) for p in paths])
+
+
+def medoid(paths: np.ndarray) -> np.ndarray:
+    """(K, T, 2) -> (T, 2): the path with the smallest summed mean-waypoint distance to the others."""
+    d = np.linalg.norm(paths[:, None] - paths[None, :], axis=-1).mean(axis=-1)  # (K, K)
+    return paths[int(np.argmin(d.sum(axis=1)))]
 
 
 @dataclass(frozen=True)

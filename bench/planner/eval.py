@@ -106,10 +106,11 @@ def diffusion_paths(planner: DiffusionPlanner, images: np.ndarray, boxes: np.nda
     out = []
     gen = torch.Generator().manual_seed(seed)
     model = planner.model
+    batch = max(1, batch // planner.samples)
     for s in range(0, len(images), batch):
         img = torch.from_numpy(np.ascontiguousarray(images[s:s + batch]))
         box = torch.from_numpy(boxes[s:s + batch].astype(np.float32)) if model.config.use_box else None
-        out.append(model.sample(img, box, planner.num_steps, generator=gen).numpy().astype(np.float64))
+        out.append(planner.sample_paths(img, box, gen))
     return np.concatenate(out) if out else np.zeros((0, model.config.horizon, 2))
 
 
@@ -127,7 +128,7 @@ def measure_latency(planner: DiffusionPlanner, image: np.ndarray, box: np.ndarra
 
 def evaluate(data: str, full_ckpt: str | None, nobox_ckpt: str | None, split: str = "test", limit: int | None = None,
              ddim_steps: int | None = None, seed: int = 0, threads: int = 1, plots: str | None = None,
-             n_plots: int = 8, render: bool = False) -> dict[str, Any]:
+             n_plots: int = 8, render: bool = False, samples: int = 1) -> dict[str, Any]:
     """Run the evaluation; returns the result dict (see module doc)."""
     import torch
 
@@ -151,7 +152,7 @@ def evaluate(data: str, full_ckpt: str | None, nobox_ckpt: str | None, split: st
     latency = None
     for name, ck in (("full", full_ckpt), ("nobox", nobox_ckpt)):
         if ck:
-            pl = DiffusionPlanner.load(ck, num_steps=ddim_steps)
+            pl = DiffusionPlanner.load(ck, num_steps=ddim_steps, samples=samples)
             preds[name] = diffusion_paths(pl, arr["image"], arr["box"], seed)
             if name == "full":
                 latency = measure_latency(pl, arr["image"][0], arr["box"][0])
@@ -203,6 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--plots", default=None, help="folder for paths.png")
     ap.add_argument("--render", action="store_true", help="also re-render the scene from each end point (slower)")
+    ap.add_argument("--samples", type=int, default=1, help="draws per plan; the medoid is kept (1: a single draw)")
     ap.add_argument("--json", action="store_true", help="print one JSON object on the last line")
     return ap
 
@@ -210,7 +212,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     res = evaluate(args.data, args.full, args.nobox, args.split, args.limit, args.ddim_steps, args.seed, args.threads,
-                   args.plots, render=args.render)
+                   args.plots, render=args.render, samples=args.samples)
     for name in ("full", "nobox", "straight", "expert"):
         r = res[name]
         if r is None:

@@ -1,0 +1,35 @@
+"""Several draws per plan: the medoid is kept, the result is deterministic for a seed."""
+import numpy as np
+import pytest
+import torch
+
+from algorithms.planning.model import PlannerModelConfig, TrajectoryDiffusion
+from algorithms.planning.planner import DiffusionPlanner, medoid
+
+TINY = PlannerModelConfig(down_dims=(16, 32), image_channels=(8, 8, 16, 16), step_embed_dim=16, image_embed_dim=32,
+                          box_embed_dim=16, num_inference_steps=3)
+
+
+def test_medoid_picks_the_central_path_not_the_outlier():
+    base = np.stack([np.linspace(0, 1, 8), np.zeros(8)], axis=1)
+    paths = np.stack([base + [0, 0.1], base - [0, 0.1], base, base + [0, 5.0]])  # one outlier
+    m = medoid(paths)
+    assert any(np.array_equal(m, p) for p in paths[:3])  # one of the draws, a central one
+    assert np.abs(m[:, 1]).max() <= 0.1 + 1e-12
+
+
+def test_samples_give_a_medoid_of_the_draws_and_stay_seeded():
+    torch.manual_seed(0)
+    model = TrajectoryDiffusion(TINY).eval()
+    img = np.random.default_rng(0).integers(0, 255, (120, 160, 3), dtype=np.uint8)
+    box = np.array([0.6, 0.5, 0.1, 0.3])
+    one = DiffusionPlanner(model, samples=1)
+    five = DiffusionPlanner(model, samples=5)
+    a, b = five.plan(img, box, seed=3), five.plan(img, box, seed=3)
+    np.testing.assert_array_equal(a.waypoints, b.waypoints)
+    # the medoid is one of the five draws made from the same noise
+    draws = one.model.sample(torch.from_numpy(img)[None].repeat(5, 1, 1, 1), torch.from_numpy(box.astype(np.float32))[None].repeat(5, 1),
+                             3, generator=torch.Generator().manual_seed(3)).numpy()
+    assert min(np.abs(d - a.waypoints).max() for d in draws) < 1e-5
+    with pytest.raises(ValueError, match="samples"):
+        DiffusionPlanner(model, samples=0)
