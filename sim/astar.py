@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import heapq
 import math
+from typing import Callable
 
 import numpy as np
 
@@ -26,27 +27,43 @@ def astar(occupied: np.ndarray, start: Cell, goal: Cell) -> list[Cell] | None:
     cutting). Returns None when start or goal is blocked / outside, or no path exists.
     """
     rows, cols = occupied.shape
-    for name, c in (("start", start), ("goal", goal)):
-        if not (0 <= c[0] < rows and 0 <= c[1] < cols) or occupied[c]:
-            return None
-    if start == goal:
-        return [start]
+    if not (0 <= goal[0] < rows and 0 <= goal[1] < cols) or occupied[goal]:
+        return None
+    return astar_to_goals(occupied, start, {goal: 0.0}, lambda c: _octile(c, goal))
+
+
+def astar_to_goals(occupied: np.ndarray, start: Cell, goal_cost: dict[Cell, float],
+                   heuristic: Callable[[Cell], float]) -> list[Cell] | None:
+    """A* from `start` to the cheapest of several goals (8-connected, no corner cutting).
+
+    Cost = path length in cells + `goal_cost[goal]`; `heuristic(cell)` must not overestimate the
+    cost to the nearest goal (its terminal cost included). The goals are joined through a virtual
+    sink, so one search finds the best of them. Returns the cells start..goal, or None.
+    """
+    rows, cols = occupied.shape
+    if not (0 <= start[0] < rows and 0 <= start[1] < cols) or occupied[start] or not goal_cost:
+        return None
     blocked = occupied.tolist()  # python lists index faster than numpy scalars
-    g = {start: 0.0}
+    sink: Cell = (-1, -1)
+    g: dict[Cell, float] = {start: 0.0}
     parent: dict[Cell, Cell] = {}
-    heap = [(_octile(start, goal), 0.0, start)]
+    heap = [(heuristic(start), 0.0, start)]
     closed: set[Cell] = set()
     while heap:
         _, gc, cur = heapq.heappop(heap)
+        if cur == sink:
+            path = [parent[sink]]
+            while path[-1] != start:
+                path.append(parent[path[-1]])
+            return path[::-1]
         if cur in closed:
             continue
-        if cur == goal:
-            path = [cur]
-            while cur in parent:
-                cur = parent[cur]
-                path.append(cur)
-            return path[::-1]
         closed.add(cur)
+        tc = goal_cost.get(cur)
+        if tc is not None and gc + tc < g.get(sink, math.inf):
+            g[sink] = gc + tc
+            parent[sink] = cur
+            heapq.heappush(heap, (gc + tc, gc + tc, sink))
         r, c = cur
         for dr, dc, cost in _MOVES:
             nr, nc = r + dr, c + dc
@@ -59,7 +76,7 @@ def astar(occupied: np.ndarray, start: Cell, goal: Cell) -> list[Cell] | None:
             if ng < g.get(nxt, math.inf):
                 g[nxt] = ng
                 parent[nxt] = cur
-                heapq.heappush(heap, (ng + _octile(nxt, goal), ng, nxt))
+                heapq.heappush(heap, (ng + heuristic(nxt), ng, nxt))
     return None
 
 

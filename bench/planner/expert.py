@@ -4,23 +4,18 @@ Goal set: free cells of the inflated grid whose distance to the target is in
 [d_min, d_max] and that have a line of sight to the target on the raw grid. One A* search with a goal
 set (terminal cost ``w * |d - d_star|``, admissible heuristic ``max(0, |cell - target| - d_max)``) finds
 the cheapest path, which is then string-pulled (``sim.astar.simplify``) on the inflated grid.
-Pure numpy + heapq; blocking, ~10-100 ms per call on a 12 m room at 0.1 m.
+Pure numpy (search: `sim.astar.astar_to_goals`); blocking, ~10-100 ms per call on a 12 m room at 0.1 m.
 """
 from __future__ import annotations
 
-import heapq
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from sim.astar import simplify
+from sim.astar import Cell, astar_to_goals, simplify
 from sim.occupancy import OccupancyGrid
 
-Cell = tuple[int, int]
-_SQRT2 = math.sqrt(2.0)
-_MOVES = ((-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
-          (-1, -1, _SQRT2), (-1, 1, _SQRT2), (1, -1, _SQRT2), (1, 1, _SQRT2))
 
 
 @dataclass(frozen=True)
@@ -90,48 +85,10 @@ def astar_to_goal_set(occupied: np.ndarray, start: Cell, goal_cost: dict[Cell, f
     ``centre``, so ``max(0, |cell - centre| - radius_cells)`` is an admissible heuristic.
     Returns the cell list start..goal or None.
     """
-    rows, cols = occupied.shape
-    if not (0 <= start[0] < rows and 0 <= start[1] < cols) or occupied[start] or not goal_cost:
-        return None
-    blocked = occupied.tolist()
-
     def h(c: Cell) -> float:
         return max(0.0, math.hypot(c[0] - centre[0], c[1] - centre[1]) - radius_cells)
 
-    sink: Cell = (-1, -1)
-    g: dict[Cell, float] = {start: 0.0}
-    parent: dict[Cell, Cell] = {}
-    heap = [(h(start), 0.0, start)]
-    closed: set[Cell] = set()
-    while heap:
-        _, gc, cur = heapq.heappop(heap)
-        if cur == sink:
-            path = [parent[sink]]
-            while path[-1] != start:
-                path.append(parent[path[-1]])
-            return path[::-1]
-        if cur in closed:
-            continue
-        closed.add(cur)
-        tc = goal_cost.get(cur)
-        if tc is not None and gc + tc < g.get(sink, math.inf):
-            g[sink] = gc + tc
-            parent[sink] = cur
-            heapq.heappush(heap, (gc + tc, gc + tc, sink))
-        r, c = cur
-        for dr, dc, w in _MOVES:
-            nr, nc = r + dr, c + dc
-            if not (0 <= nr < rows and 0 <= nc < cols) or blocked[nr][nc]:
-                continue
-            if dr and dc and (blocked[r][nc] or blocked[nr][c]):
-                continue
-            ng = gc + w
-            nxt = (nr, nc)
-            if ng < g.get(nxt, math.inf):
-                g[nxt] = ng
-                parent[nxt] = cur
-                heapq.heappush(heap, (ng + h(nxt), ng, nxt))
-    return None
+    return astar_to_goals(occupied, start, goal_cost, h)
 
 
 def viewpoint_goals(raw: OccupancyGrid, inflated: OccupancyGrid, target_xy: np.ndarray, cfg: ExpertConfig
