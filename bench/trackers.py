@@ -4,14 +4,15 @@
     idle             does nothing (shows the metric is not trivial)
     fan              category-level detection + PID, Follow-Anything style (no instance identity)
     oavat            the full pipeline: augmented prototype, gated EMA, confidence-aware Kalman,
-                     diffusion planner when lost
+                     diffusion planner (with its free-space critic) when lost
     oavat-no-aug     prototype from the reference alone (no flips)
     oavat-no-ema     no online prototype enhancement
     oavat-avg-ema    running-average enhancement instead of EMA
     oavat-no-kf      no Kalman filter
     oavat-linear-kf  standard linear Kalman filter (constant R)
     oavat-pid        no planner: PID only (hover and yaw toward the predicted box when lost)
-    oavat-nobox      planner trained without the box condition
+    oavat-nobox      planner trained without the box condition (same critic)
+    oavat-no-critic  the full planner without the free-space critic (plain medoid of the draws)
 
 A configuration whose parts do not exist yet (e.g. no planner checkpoint) is refused with
 `Unavailable`, never approximated. Each tracker is a policy: `reset(world, obs, info)`, then
@@ -70,8 +71,9 @@ class _Fan:
 
 
 def planner_checkpoint(variant: str) -> Path:
-    """Shipped checkpoint of a planner variant ("full" or "nobox"); Unavailable if absent."""
-    path = PLANNER_WEIGHTS / ("planner.pt" if variant == "full" else f"planner-{variant}.pt")
+    """Shipped checkpoint of a planner variant ("full", "nobox" or "freespace", the critic);
+    Unavailable if absent."""
+    path = PLANNER_WEIGHTS / {"full": "planner.pt", "freespace": "freespace.pt"}.get(variant, f"planner-{variant}.pt")
     if not path.is_file():
         raise Unavailable(f"planner checkpoint {path.relative_to(REPO)} is not shipped yet "
                           f"(train it with `oavat planner train`, see README)")
@@ -82,13 +84,14 @@ class _OAVAT:
     """The pipeline with ablation switches; `planner` is None (PID only) or a checkpoint variant."""
 
     def __init__(self, augment: bool = True, ema: str = "ema", kalman: str = "confidence",
-                 planner: Optional[str] = "full") -> None:
+                 planner: Optional[str] = "full", critic: bool = True) -> None:
         self.augment, self.ema, self.kalman, self.planner_variant = augment, ema, kalman, planner
         self._planner_factory: Optional[Callable[[], Any]] = None
         if planner is not None:
             ckpt = planner_checkpoint(planner)
+            crit = planner_checkpoint("freespace") if critic else None
             from algorithms.planning.recovery import RecoveryController
-            self._planner_factory = lambda dt: RecoveryController.from_checkpoint(ckpt, dt=dt)
+            self._planner_factory = lambda dt: RecoveryController.from_checkpoint(ckpt, dt=dt, critic=crit)
 
     def reset(self, world, obs, info) -> None:
         from algorithms.perception.descriptor import HSVStripeDescriptor
@@ -126,6 +129,7 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
     "oavat-linear-kf": ("linear Kalman filter", lambda: _OAVAT(kalman="linear")),
     "oavat-pid": ("no planner (PID only)", lambda: _OAVAT(planner=None)),
     "oavat-nobox": ("planner without the box condition", lambda: _OAVAT(planner="nobox")),
+    "oavat-no-critic": ("planner without the free-space critic", lambda: _OAVAT(critic=False)),
 }
 
 

@@ -21,6 +21,7 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("eval-video",): ("bench.eval_video:main", "passive evaluation on videos with ground-truth boxes"),
     ("planner", "collect"): ("bench.planner.collect:main", "generate the planning data set"),
     ("planner", "train"): ("bench.planner.train:main", "train the diffusion planner"),
+    ("planner", "train-freespace"): ("bench.planner.freespace_train:main", "train the planner's free-space critic"),
     ("planner", "eval"): ("bench.planner.eval:main", "evaluate planners on held-out samples"),
     ("planner", "export"): ("bench.planner.export:main", "slim a training checkpoint into the shipped one"),
 }

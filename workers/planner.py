@@ -25,11 +25,15 @@ from workers.runtime import Input, Output, worker_main
 
 log = logging.getLogger(__name__)
 
-DEFAULT_CHECKPOINT = FsPath(__file__).resolve().parents[1] / "algorithms" / "planning" / "weights" / "planner.pt"
+WEIGHTS = FsPath(__file__).resolve().parents[1] / "algorithms" / "planning" / "weights"
+DEFAULT_CHECKPOINT = WEIGHTS / "planner.pt"
+DEFAULT_CRITIC = WEIGHTS / "freespace.pt"
 
 
-def load_planner(checkpoint: str, steps: Optional[int] = None, threads: Optional[int] = 1, samples: int = 5):
+def load_planner(checkpoint: str, steps: Optional[int] = None, threads: Optional[int] = 1, samples: int = 5,
+                 critic: str = ""):
     """The diffusion planner from `checkpoint` ("" = the shipped one); "straight" = baseline.
+    `critic`: free-space critic checkpoint ("" = the shipped one, "none" = plain medoid).
 
     `threads`: torch intra-op threads. One is the default: on a loaded 2-core machine two threads
     made a 20 ms plan take up to ~0.4 s (p95), long enough to look like a stalled worker."""
@@ -39,7 +43,8 @@ def load_planner(checkpoint: str, steps: Optional[int] = None, threads: Optional
         import torch
         torch.set_num_threads(threads)
     path = FsPath(checkpoint) if checkpoint else DEFAULT_CHECKPOINT
-    return DiffusionPlanner.load(path, num_steps=steps, samples=samples)
+    crit = None if critic == "none" or samples < 2 else (FsPath(critic) if critic else DEFAULT_CRITIC)
+    return DiffusionPlanner.load(path, num_steps=steps, samples=samples, critic=crit)
 
 
 class PlannerLogic:
@@ -118,10 +123,12 @@ def _args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-plans", type=int, default=5)
     p.add_argument("--threads", type=int, default=1, help="torch threads for inference")
     p.add_argument("--samples", type=int, default=5, help="draws per plan, medoid kept (~35 ms for 5)")
+    p.add_argument("--critic", default="", help="free-space critic checkpoint ('' = shipped; 'none' = off)")
 
 
 def _make(args: argparse.Namespace) -> PlannerLogic:
-    return PlannerLogic(load_planner(args.checkpoint, args.ddim_steps, args.threads, args.samples), args.replan_every,
+    planner = load_planner(args.checkpoint, args.ddim_steps, args.threads, args.samples, args.critic)
+    return PlannerLogic(planner, args.replan_every,
                         args.max_plans).bind(Keys(args.vehicle))
 
 

@@ -8,9 +8,13 @@ Backends
 - :class:`HSVStripeDescriptor` (CPU default): per horizontal body stripe
   (default head-torso / upper body / lower body), a joint hue-saturation
   histogram of chromatic pixels plus a value histogram of achromatic ones
-  (black/white/grey clothes carry no reliable hue). Each stripe histogram is
-  normalised to sum 1 and square-rooted, so the cosine of two descriptors is the
-  mean Bhattacharyya coefficient of the stripes, in [0, 1]. ~0.1 ms/candidate.
+  (black/white/grey clothes carry no reliable hue). With ``soft=True`` each pixel
+  is split linearly between its two nearest bins on every axis (hue circular), so
+  a lighting change that moves a colour across a bin edge changes the descriptor a
+  little, not all at once (better rank-1 identification in the simulator, but not
+  a better closed loop with the pipeline's thresholds: see docs). Each stripe histogram is normalised to sum 1 and square-rooted, so the
+  cosine of two descriptors is the mean Bhattacharyya coefficient of the stripes,
+  in [0, 1]. ~0.15 ms/candidate.
   It distinguishes instances by clothing colour layout; it does *not* model
   texture or shape, so two people dressed alike are not separable.
 - :class:`Dinov3Descriptor`: official DINOv3 ViT (see ``dinov3.py``) on the
@@ -89,6 +93,7 @@ class HSVStripeConfig:
     v_bins: int = 6    # value bins of achromatic pixels
     sat_min: int = 50  # OpenCV S in [0, 255]; below this a pixel counts as achromatic
     val_min: int = 40  # very dark pixels are achromatic whatever their hue
+    soft: bool = False  # True: linear two-bin assignment ("hsv_stripes_v2", see bench prototype)
 
     def __post_init__(self) -> None:
         s = self.stripes
@@ -102,16 +107,45 @@ class HSVStripeConfig:
 class HSVStripeDescriptor:
     """Masked per-stripe colour histograms (see module docstring). CPU, ~0.1 ms per candidate."""
 
-    name = "hsv_stripes_v1"
-
     def __init__(self, config: HSVStripeConfig | None = None) -> None:
         self.config = config or HSVStripeConfig()
         c = self.config
+        self.name = "hsv_stripes_v2" if c.soft else "hsv_stripes_v1"
         self._n_chrom = c.h_bins * c.s_bins * c.cv_bins
         self._per_stripe = self._n_chrom + c.v_bins
         self.dim = self._per_stripe * (len(c.stripes) - 1)
 
     def _hist(self, hsv: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        return self._soft_hist(hsv, mask) if self.config.soft else self._hard_hist(hsv, mask)
+
+    def _soft_hist(self, hsv: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        c = self.config
+        h = hsv[..., 0][mask].astype(np.float64)
+        s = hsv[..., 1][mask].astype(np.float64)
+        v = hsv[..., 2][mask].astype(np.float64)
+        chrom = (s >= c.sat_min) & (v >= c.val_min)
+        n_sv = c.s_bins * c.cv_bins
+        # bin coordinates with bin centres at integers: hue wraps, the other axes clamp
+        hc, sc = h[chrom] * c.h_bins / 180.0 - 0.5, (s[chrom] - c.sat_min) * c.s_bins / (256 - c.sat_min) - 0.5
+        cvc = (v[chrom] - c.val_min) * c.cv_bins / (256 - c.val_min) - 0.5
+        h0, hw = _split(hc, c.h_bins, wrap=True)
+        s0, sw = _split(sc, c.s_bins)
+        v0, vw = _split(cvc, c.cv_bins)
+        hist = np.zeros(self._per_stripe)
+        for hb, wh in zip(h0, hw):
+            for sb, ws in zip(s0, sw):
+                for vb, wv in zip(v0, vw):
+                    hist[:self._n_chrom] += np.bincount(hb * n_sv + sb * c.cv_bins + vb, weights=wh * ws * wv,
+                                                        minlength=self._n_chrom)
+        a0, aw = _split(v[~chrom] * c.v_bins / 256.0 - 0.5, c.v_bins)
+        for vb, wv in zip(a0, aw):
+            hist[self._n_chrom:] += np.bincount(vb, weights=wv, minlength=c.v_bins)
+        total = hist.sum()
+        if total <= 0:
+            return np.zeros(self._per_stripe)
+        return np.sqrt(hist / total)
+
+    def _hard_hist(self, hsv: np.ndarray, mask: np.ndarray) -> np.ndarray:
         c = self.config
         h = hsv[..., 0][mask].astype(np.int32)
         s = hsv[..., 1][mask].astype(np.int32)
@@ -147,6 +181,25 @@ class HSVStripeDescriptor:
             vec = np.concatenate(parts)
             out[i] = l2_normalize(vec).astype(np.float32)  # mask non-empty => some stripe non-zero
         return out
+
+
+def _split(coord: np.ndarray, bins: int, wrap: bool = False) -> tuple[tuple[np.ndarray, np.ndarray],
+                                                                     tuple[np.ndarray, np.ndarray]]:
+    """Linear two-bin assignment of fractional bin coordinates (bin centres at 0..bins-1).
+
+    Returns ((lower bin, upper bin) int arrays, (their weights)); weights sum to 1 per value.
+    ``wrap``: circular axis (hue); otherwise values beyond the end centres go wholly to them."""
+    if not wrap:
+        coord = np.clip(coord, 0.0, bins - 1)
+    lo = np.floor(coord)
+    w_hi = coord - lo
+    lo_i = lo.astype(np.int64)
+    if wrap:
+        lo_i %= bins
+        hi_i = (lo_i + 1) % bins
+    else:
+        hi_i = np.minimum(lo_i + 1, bins - 1)
+    return (lo_i, hi_i), (1.0 - w_hi, w_hi)
 
 
 _IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)

@@ -17,6 +17,7 @@ import numpy as np
 from algorithms.planning.camera import PinholeCamera
 
 if TYPE_CHECKING:  # torch stays unimported for the straight-line baseline
+    from algorithms.planning.freespace import FreeSpaceCritic
     from algorithms.planning.model import TrajectoryDiffusion
 
 log = logging.getLogger(__name__)
@@ -83,11 +84,13 @@ class DiffusionPlanner:
     """
 
     def __init__(self, model: TrajectoryDiffusion, num_steps: int | None = None, device: str = "cpu",
-                 samples: int = 1) -> None:
+                 samples: int = 1, critic: "FreeSpaceCritic | None" = None) -> None:
         """Wrap a model; ``num_steps`` DDIM steps per plan (default: the model config's).
 
         ``samples`` > 1 draws that many paths per plan (one batch) and returns their medoid, the
         sample closest to all the others: it discards the outlier modes a single draw can land in.
+        ``critic`` (with ``samples`` > 1): the medoid is taken among the draws the free-space
+        critic predicts clear of obstacles (see ``algorithms.planning.freespace``).
         """
         self.model = model.to(device).eval()
         self.device = device
@@ -97,19 +100,24 @@ class DiffusionPlanner:
         if samples < 1:
             raise ValueError(f"samples must be >= 1, got {samples}")
         self.samples = int(samples)
+        self.critic = critic
         self._rng = np.random.default_rng()
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], num_steps: int | None = None, device: str = "cpu",
-             samples: int = 1) -> "DiffusionPlanner":
-        """Load a checkpoint written by ``algorithms.planning.checkpoint.save_checkpoint``.
+             samples: int = 1, critic: "str | os.PathLike[str] | FreeSpaceCritic | None" = None) -> "DiffusionPlanner":
+        """Load a checkpoint written by ``algorithms.planning.checkpoint.save_checkpoint``;
+        ``critic``: a free-space critic or the path of its checkpoint (None: plain medoid).
 
         Raises:
-            CheckpointError: missing or corrupt checkpoint.
+            CheckpointError: missing or corrupt checkpoint (planner or critic).
         """
         from algorithms.planning.checkpoint import load_checkpoint
         model, _ = load_checkpoint(path, device=device)
-        return cls(model, num_steps=num_steps, device=device, samples=samples)
+        if critic is not None and not hasattr(critic, "select"):
+            from algorithms.planning.freespace import FreeSpaceCritic
+            critic = FreeSpaceCritic.load(critic, device=device)
+        return cls(model, num_steps=num_steps, device=device, samples=samples, critic=critic)
 
     @property
     def uses_box(self) -> bool:
@@ -160,7 +168,10 @@ class DiffusionPlanner:
         if k == 1:
             return paths
         paths = paths.reshape(-1, k, *paths.shape[1:])
-        return np.stack([medoid(p) for p in paths])
+        if self.critic is None:
+            return np.stack([medoid(p) for p in paths])
+        occ = self.critic.occupancy(images[::k])
+        return np.stack([medoid(p[self.critic.select(o, p)]) for p, o in zip(paths, occ)])
 
 
 def medoid(paths: np.ndarray) -> np.ndarray:

@@ -72,10 +72,11 @@ class RecoveryController:
 
     @classmethod
     def from_checkpoint(cls, path: str | FsPath, dt: float = 0.1, num_steps: Optional[int] = None,
-                        samples: int = 5, **kw) -> "RecoveryController":
-        """The shipped planner as the service runs it: medoid of `samples` draws per plan."""
+                        samples: int = 5, critic: str | FsPath | None = None, **kw) -> "RecoveryController":
+        """The shipped planner as the service runs it: medoid of `samples` draws per plan (of
+        those the free-space `critic` checkpoint predicts clear, when given)."""
         from algorithms.planning.planner import DiffusionPlanner
-        return cls(DiffusionPlanner.load(path, num_steps=num_steps, samples=samples), dt=dt, **kw)
+        return cls(DiffusionPlanner.load(path, num_steps=num_steps, samples=samples, critic=critic), dt=dt, **kw)
 
     def reset(self) -> None:
         """The PLAN phase ended (re-acquired or gave up): the next loss plans afresh."""

@@ -15,10 +15,10 @@ def test_tiny_run_prints_the_spec_json_and_writes_the_plot(tmp_path, capsys, mon
     assert rc == 0
     out = capsys.readouterr().out.strip().splitlines()
     res = json.loads(out[-1])
-    assert set(res) == {"hsv"}                                   # no weights given: HSV only
+    assert set(res) == {"hsv", "hsv_soft"}                       # no weights given: the HSV backends only
     assert set(res["hsv"]) == set(MODES) == {"raw", "augmented"}
-    for mode in MODES:
-        r = res["hsv"][mode]
+    for name, mode in [(b, m) for b in res for m in MODES]:
+        r = res[name][mode]
         assert set(r) == {"target", "distractor", "margin"}
         assert all(isinstance(v, float) for v in r.values())
         assert 0.0 < r["target"] <= 1.0 + 1e-6                  # HSV cosines are Bhattacharyya, in [0, 1]

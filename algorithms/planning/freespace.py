@@ -1,0 +1,225 @@
+"""Free-space critic: which of the planner's sampled paths stay clear of obstacles.
+
+The diffusion planner sees obstacles only through the image, and a single draw (or the medoid of
+several) can clip a corner. ``FreeSpaceNet`` predicts, from the same 160x120 tracker image, a
+body-frame occupancy map around the drone (obstacles inflated by the drone radius); the critic
+scores each sampled path by the highest predicted occupancy along it, and the planner keeps the
+medoid of the draws predicted clear. Target-agnostic: it needs no box. Trained on the planning
+data set's occupancy grids (``bench.planner.freespace_train``).
+
+Body-frame grid (``FreeSpaceConfig``): x forward in [x_min, x_max), y left in [y_min, y_max),
+square cells of ``cell_m``; row index = x, column index = y. CPU-bound, blocking; no I/O except
+``save_freespace`` / ``load_freespace``.
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from algorithms.planning.checkpoint import CheckpointError
+
+FORMAT = "oavat-freespace"
+VERSION = 1
+
+
+@dataclass(frozen=True)
+class FreeSpaceConfig:
+    """Grid extent (m), cell size (m), input image size (px) and CNN widths."""
+
+    x_min: float = -0.5
+    x_max: float = 5.5
+    y_min: float = -3.0
+    y_max: float = 3.0
+    cell_m: float = 0.2
+    image_width: int = 160
+    image_height: int = 120
+    channels: tuple[int, ...] = (16, 32, 64, 64)
+    hidden: int = 256
+
+    def __post_init__(self) -> None:
+        if not (self.x_max > self.x_min and self.y_max > self.y_min and self.cell_m > 0):
+            raise ValueError(f"bad grid extent/cell: {self}")
+        object.__setattr__(self, "channels", tuple(int(c) for c in self.channels))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows along x, columns along y)."""
+        return (int(round((self.x_max - self.x_min) / self.cell_m)), int(round((self.y_max - self.y_min) / self.cell_m)))
+
+    def cell_centres(self) -> np.ndarray:
+        """(rows, cols, 2) body-frame (x, y) metres of every cell centre."""
+        nx, ny = self.shape
+        xs = self.x_min + (np.arange(nx) + 0.5) * self.cell_m
+        ys = self.y_min + (np.arange(ny) + 0.5) * self.cell_m
+        return np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1)
+
+
+class FreeSpaceNet(nn.Module):
+    """(B, H, W, 3) uint8 RGB -> (B, rows, cols) occupancy logits in the body frame."""
+
+    def __init__(self, config: FreeSpaceConfig | None = None) -> None:
+        super().__init__()
+        self.config = config or FreeSpaceConfig()
+        c = self.config
+        layers: list[nn.Module] = []
+        c_in = 3
+        for i, ch in enumerate(c.channels):
+            k = 5 if i == 0 else 3
+            layers += [nn.Conv2d(c_in, ch, k, stride=2, padding=k // 2), nn.BatchNorm2d(ch), nn.ReLU(inplace=True)]
+            c_in = ch
+        self.features = nn.Sequential(*layers, nn.AdaptiveAvgPool2d((4, 5)))
+        nx, ny = c.shape
+        self.head = nn.Sequential(nn.Flatten(), nn.Linear(c_in * 20, c.hidden), nn.ReLU(inplace=True),
+                                  nn.Linear(c.hidden, nx * ny))
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        c = self.config
+        if images.ndim != 4 or tuple(images.shape[1:]) != (c.image_height, c.image_width, 3):
+            raise ValueError(f"images must be (B, {c.image_height}, {c.image_width}, 3), got {tuple(images.shape)}")
+        x = images.permute(0, 3, 1, 2).float().div(255.0).sub(0.5).div(0.25)
+        return self.head(self.features(x)).view(-1, *c.shape)
+
+    @torch.no_grad()
+    def predict(self, images: torch.Tensor) -> np.ndarray:
+        """Occupancy probabilities (B, rows, cols) float32 in [0, 1]."""
+        self.eval()
+        return torch.sigmoid(self(images)).cpu().numpy()
+
+
+def path_points(paths: np.ndarray, spacing_m: float = 0.1) -> list[np.ndarray]:
+    """(K, T, 2) body-frame waypoints (start (0, 0) implied) -> per path (N_k, 2) points every
+    ``spacing_m`` along its straight segments, ends included."""
+    out = []
+    for p in np.asarray(paths, dtype=np.float64):
+        pts = np.vstack([np.zeros((1, 2)), p])
+        seg = []
+        for a, b in zip(pts[:-1], pts[1:]):
+            n = max(int(np.ceil(np.linalg.norm(b - a) / spacing_m)), 1)
+            seg.append(a + (b - a) * (np.arange(n) / n)[:, None])
+        seg.append(pts[-1:])
+        out.append(np.vstack(seg))
+    return out
+
+
+def path_costs(occupancy: np.ndarray, paths: np.ndarray, config: FreeSpaceConfig,
+               outside: float = 0.5, skip_start_m: float = 0.2) -> np.ndarray:
+    """Highest predicted occupancy along each path.
+
+    occupancy: (rows, cols) probabilities of one image; paths: (K, T, 2) metres. Points outside the
+    grid count as ``outside`` (unknown); the first ``skip_start_m`` (the drone's own cell, which
+    cannot be avoided) is ignored. Returns (K,) in [0, 1].
+    """
+    nx, ny = config.shape
+    costs = np.zeros(len(paths))
+    for k, pts in enumerate(path_points(paths)):
+        pts = pts[np.linalg.norm(pts, axis=1) >= skip_start_m]
+        if not len(pts):
+            continue
+        i = np.floor((pts[:, 0] - config.x_min) / config.cell_m).astype(int)
+        j = np.floor((pts[:, 1] - config.y_min) / config.cell_m).astype(int)
+        inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
+        vals = np.full(len(pts), outside, dtype=np.float64)
+        vals[inside] = occupancy[i[inside], j[inside]]
+        costs[k] = float(vals.max())
+    return costs
+
+
+class FreeSpaceCritic:
+    """Keeps the draws predicted clear: ``select(image, draws) -> indices`` of the draws whose
+    cost is below ``threshold`` (all draws with the lowest cost when none is). Blocking (~2 ms)."""
+
+    def __init__(self, net: FreeSpaceNet, threshold: float = 0.5, device: str = "cpu") -> None:
+        if not 0.0 < threshold <= 1.0:
+            raise ValueError(f"threshold must be in (0, 1], got {threshold!r}")
+        self.net, self.threshold, self.device = net.to(device).eval(), float(threshold), device
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str], threshold: float = 0.5, device: str = "cpu") -> "FreeSpaceCritic":
+        return cls(load_freespace(path, device=device)[0], threshold=threshold, device=device)
+
+    @property
+    def config(self) -> FreeSpaceConfig:
+        return self.net.config
+
+    def occupancy(self, images: torch.Tensor) -> np.ndarray:
+        """(B, H, W, 3) uint8 tensor -> (B, rows, cols) probabilities."""
+        return self.net.predict(images.to(self.device))
+
+    def select(self, occupancy: np.ndarray, draws: np.ndarray) -> np.ndarray:
+        """occupancy (rows, cols) of one image, draws (K, T, 2) -> int indices of the kept draws."""
+        cost = path_costs(occupancy, draws, self.config)
+        keep = np.flatnonzero(cost < self.threshold)
+        if keep.size == 0:
+            keep = np.flatnonzero(cost <= cost.min() + 1e-9)
+        return keep
+
+
+# ----------------------------------------------------------------------------- labels and files
+def body_frame_labels(grid: np.ndarray, origin: tuple[float, float], resolution: float, pose: np.ndarray,
+                      config: FreeSpaceConfig, samples_per_cell: int = 2) -> np.ndarray:
+    """Occupancy target of one sample: (rows, cols) bool, a cell occupied when any of its
+    ``samples_per_cell``^2 sub-points falls on an occupied (already inflated) world cell.
+
+    grid: (G, G) bool, row = y, col = x, cell (0, 0) centred at ``origin`` (world m), cells of
+    ``resolution`` m; outside the grid counts as occupied. pose: world (x, y, yaw) of the tracker.
+    """
+    nx, ny = config.shape
+    n = samples_per_cell
+    off = (np.arange(n) + 0.5) / n - 0.5
+    centres = config.cell_centres()  # (nx, ny, 2)
+    sub = centres[:, :, None, None, :] + config.cell_m * np.stack(np.meshgrid(off, off, indexing="ij"), -1)[None, None]
+    pts = sub.reshape(-1, 2)
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    wx = pose[0] + c * pts[:, 0] - s * pts[:, 1]
+    wy = pose[1] + s * pts[:, 0] + c * pts[:, 1]
+    col = np.rint((wx - origin[0]) / resolution).astype(int)
+    row = np.rint((wy - origin[1]) / resolution).astype(int)
+    g = np.asarray(grid, dtype=bool)
+    inside = (row >= 0) & (row < g.shape[0]) & (col >= 0) & (col < g.shape[1])
+    occ = np.ones(len(pts), dtype=bool)
+    occ[inside] = g[row[inside], col[inside]]
+    return occ.reshape(nx, ny, n * n).any(axis=-1)
+
+
+def save_freespace(path: str | os.PathLike[str], net: FreeSpaceNet, meta: dict[str, Any] | None = None,
+                   half: bool = False) -> None:
+    """Write ``{"format", "version", "config_json", "model", "meta_json"}`` atomically (torch.save)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = {k: (v.detach().cpu().half() if half and v.is_floating_point() else v.detach().cpu())
+             for k, v in net.state_dict().items()}
+    blob = {"format": FORMAT, "version": VERSION, "config_json": json.dumps(asdict(net.config)),
+            "model": state, "meta_json": json.dumps(meta or {})}
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(blob, tmp)
+    os.replace(tmp, path)
+
+
+def load_freespace(path: str | os.PathLike[str], device: str = "cpu") -> tuple[FreeSpaceNet, dict[str, Any]]:
+    """(net in eval mode, meta). Raises CheckpointError (missing, corrupt, wrong format, bad weights)."""
+    p = Path(path)
+    if not p.is_file():
+        raise CheckpointError(p, "file does not exist" if not p.exists() else "not a regular file")
+    try:
+        blob = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as exc:  # truncated / garbage files raise many types
+        raise CheckpointError(p, f"cannot be read by torch.load(weights_only=True): {type(exc).__name__}: {exc}") from exc
+    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
+        raise CheckpointError(p, f"not an {FORMAT} checkpoint")
+    if blob.get("version") != VERSION:
+        raise CheckpointError(p, f"unsupported version {blob.get('version')!r} (expected {VERSION})")
+    try:
+        cfg = FreeSpaceConfig(**json.loads(blob["config_json"]))
+        meta = json.loads(blob.get("meta_json", "{}"))
+        net = FreeSpaceNet(cfg)
+        net.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in blob["model"].items()})
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        raise CheckpointError(p, f"bad config or weights: {type(exc).__name__}: {exc}") from exc
+    return net.to(device).eval(), meta

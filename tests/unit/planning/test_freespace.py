@@ -1,0 +1,89 @@
+"""Free-space critic: body-frame labels, path costs, draw selection, checkpoint errors."""
+import numpy as np
+import pytest
+import torch
+
+from algorithms.planning.checkpoint import CheckpointError
+from algorithms.planning.freespace import (FreeSpaceConfig, FreeSpaceCritic, FreeSpaceNet, body_frame_labels,
+                                           load_freespace, path_costs, path_points, save_freespace)
+
+CFG = FreeSpaceConfig()
+
+
+def _world_wall():
+    """20 x 20 m grid at 0.1 m, origin (-10, -10); a wall occupying world x in [2, 2.5], y in [-1, 1]."""
+    g = np.zeros((200, 200), dtype=bool)
+    xs = -10 + np.arange(200) * 0.1
+    cols = (xs >= 2.0) & (xs <= 2.5)
+    rows = (xs >= -1.0) & (xs <= 1.0)
+    g[np.ix_(rows, cols)] = True
+    return g, (-10.0, -10.0)
+
+
+def test_labels_in_body_frame_follow_the_pose():
+    g, origin = _world_wall()
+    centres = CFG.cell_centres()
+    # facing +x from the origin: the wall is 2-2.5 m ahead, |y| <= 1
+    lab = body_frame_labels(g, origin, 0.1, np.array([0.0, 0.0, 0.0]), CFG)
+    assert lab.shape == CFG.shape
+    ahead = (np.abs(centres[..., 0] - 2.25) < 0.15) & (np.abs(centres[..., 1]) < 0.8)
+    assert lab[ahead].all()
+    assert not lab[(centres[..., 0] < 1.5) & (centres[..., 0] > 0.0)].any()
+    # turned left by 90 degrees the wall is on the right (y < 0), 2-2.5 m away
+    lab = body_frame_labels(g, origin, 0.1, np.array([0.0, 0.0, np.pi / 2]), CFG)
+    right = (np.abs(centres[..., 1] + 2.25) < 0.15) & (np.abs(centres[..., 0]) < 0.8)
+    assert lab[right].all()
+    assert not lab[(np.abs(centres[..., 1]) < 1.5) & (centres[..., 0] > 0.0)].any()
+
+
+def test_outside_the_world_grid_is_occupied():
+    g = np.zeros((10, 10), dtype=bool)  # 1 m x 1 m world
+    lab = body_frame_labels(g, (0.0, 0.0), 0.1, np.array([0.5, 0.5, 0.0]), CFG)
+    centres = CFG.cell_centres()
+    assert lab[centres[..., 0] > 1.0].all()
+
+
+def test_path_points_are_dense_and_keep_the_ends():
+    pts = path_points(np.array([[[1.0, 0.0], [1.0, 1.0]]]), spacing_m=0.1)[0]
+    assert np.allclose(pts[0], [0, 0]) and np.allclose(pts[-1], [1, 1])
+    assert np.max(np.linalg.norm(np.diff(pts, axis=0), axis=1)) <= 0.1 + 1e-9
+
+
+def test_path_cost_is_the_highest_occupancy_on_the_path_and_critic_keeps_clear_draws():
+    occ = np.zeros(CFG.shape, dtype=np.float32)
+    centres = CFG.cell_centres()
+    occ[(np.abs(centres[..., 0] - 2.0) < 0.3) & (np.abs(centres[..., 1]) < 0.5)] = 0.9  # block straight ahead
+    through = np.stack([np.linspace(0.5, 4.0, 8), np.zeros(8)], axis=1)
+    around = np.stack([np.linspace(0.5, 4.0, 8), np.concatenate([np.linspace(0.4, 1.5, 4), np.full(4, 1.5)])], axis=1)
+    draws = np.stack([through, around, around + [0, 0.1]])
+    cost = path_costs(occ, draws, CFG)
+    assert cost[0] == pytest.approx(0.9) and cost[1] < 0.5 and cost[2] < 0.5
+    critic = FreeSpaceCritic(FreeSpaceNet(CFG))
+    assert critic.select(occ, draws).tolist() == [1, 2]
+    occ[:] = 0.95  # nothing clear: fall back to the least bad draws, never to none
+    assert len(critic.select(occ, draws)) >= 1
+
+
+def test_net_shapes_and_checkpoint_round_trip(tmp_path):
+    net = FreeSpaceNet(CFG).eval()
+    img = torch.zeros((2, CFG.image_height, CFG.image_width, 3), dtype=torch.uint8)
+    prob = net.predict(img)
+    assert prob.shape == (2, *CFG.shape) and np.all((prob >= 0) & (prob <= 1))
+    with pytest.raises(ValueError, match="images must be"):
+        net(torch.zeros((1, 10, 10, 3), dtype=torch.uint8))
+    save_freespace(tmp_path / "fs.pt", net, meta={"note": "test"}, half=True)
+    back, meta = load_freespace(tmp_path / "fs.pt")
+    assert meta["note"] == "test"
+    assert np.allclose(back.predict(img), prob, atol=2e-2)
+
+
+def test_missing_and_corrupt_checkpoints_get_clear_errors(tmp_path):
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_freespace(tmp_path / "nope.pt")
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a torch file")
+    with pytest.raises(CheckpointError, match="cannot be read"):
+        load_freespace(bad)
+    torch.save({"format": "something-else"}, tmp_path / "other.pt")
+    with pytest.raises(CheckpointError, match="not an oavat-freespace"):
+        load_freespace(tmp_path / "other.pt")
