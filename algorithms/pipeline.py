@@ -91,6 +91,16 @@ class PipelineConfig:
     #                                    70.2 deg); 0 = off (open-loop replays: the frames ignore our yaw)
     coast_velocity_tau_s: float = 1.0  # PREDICT/PLAN: the Kalman velocity decays with this time constant
     #                                    (inf = constant velocity forever)
+    # Amodal size: a target going behind an occluder leaves a box that narrows (a wall) or loses
+    # its legs (a car). Read as "far away", that box made the controller charge and, coasted by
+    # the Kalman filter to a 1-px sliver, handed the planner a box unlike any it was trained on.
+    # The box's aspect (w / h) is learnt from clean instance boxes while tracking; a box whose
+    # aspect falls outside [1 / amodal_tolerance, amodal_tolerance] x that is widened (or made
+    # taller) back to it before the controller, the planner and the size gates see it.
+    amodal_size: bool = True
+    amodal_tolerance: float = 1.35
+    amodal_aspect_init: float = 0.35   # w / h of a standing person, until one is measured
+    amodal_aspect_rate: float = 0.1    # EMA rate of the aspect estimate per clean measurement
     switch_requires_instance: bool = False  # True: only while the tracker box is on a segmented instance
     switch_margin: float = 0.15        # TRACK: re-acquire on another candidate that beats the tracked one's
     #                                    prototype similarity by this much (inf = never)
@@ -123,6 +133,10 @@ class PipelineConfig:
             raise ValueError("PipelineConfig.lost_approach_speed / nominal_distance_m / max_approach_m must be "
                              f">= 0 / > 0 / >= 0, got {self.lost_approach_speed}, {self.nominal_distance_m}, "
                              f"{self.max_approach_m}")
+        if not (self.amodal_tolerance >= 1.0 and self.amodal_aspect_init > 0.0 and 0.0 < self.amodal_aspect_rate <= 1.0):
+            raise ValueError("PipelineConfig.amodal_tolerance / amodal_aspect_init / amodal_aspect_rate must be "
+                             f">= 1 / > 0 / in (0, 1], got {self.amodal_tolerance}, {self.amodal_aspect_init}, "
+                             f"{self.amodal_aspect_rate}")
         if not self.switch_margin > 0.0:
             raise ValueError(f"PipelineConfig.switch_margin must be > 0, got {self.switch_margin}")
         if not self.redetect_max_scale >= 1.0:
@@ -131,6 +145,27 @@ class PipelineConfig:
             raise ValueError(f"PipelineConfig.overlap_iou must be in (0, 1], got {self.overlap_iou}")
         if self.kalman.eta_c != self.eta_c:
             object.__setattr__(self, "kalman", _replace(self.kalman, eta_c=self.eta_c))
+
+
+# Similarity thresholds per descriptor. The paper's eta_s = 0.5 is for DINOv3 features; cosine
+# scales differ between descriptors. HSV stripes v2, measured in the simulator (3 maps x 20
+# seeds, reference image vs oracle-flown drone views, runs recorded in the issue notes): the
+# target's similarity to its prototype has its 5th percentile at 0.67, the distractors' 95th at
+# 0.69; at eta_s 0.5, 45 % of distractor views pass, at 0.7 3.8 % (and 5.9 % of target views fail).
+SIMILARITY_THRESHOLDS: dict[str, dict[str, float]] = {
+    # descriptor name -> eta_s, EMA min_similarity, EMA min_anchor_similarity
+    "hsv_stripes_v2": {"eta_s": 0.7, "min_similarity": 0.7, "min_anchor_similarity": 0.65},
+}
+
+
+def calibrated_config(config: "PipelineConfig", descriptor_name: str) -> "PipelineConfig":
+    """``config`` with the similarity thresholds calibrated for ``descriptor_name`` (see
+    SIMILARITY_THRESHOLDS); unchanged (paper values) for a descriptor without a calibration."""
+    t = SIMILARITY_THRESHOLDS.get(descriptor_name)
+    if t is None:
+        return config
+    return _replace(config, eta_s=t["eta_s"], ema=_replace(config.ema, min_similarity=t["min_similarity"],
+                                                             min_anchor_similarity=t["min_anchor_similarity"]))
 
 
 def _replace(cfg: Any, **kw: Any) -> Any:
@@ -384,10 +419,38 @@ class OAVATPipeline:
         self._unassociated = 0
         self._last_yaw_rate = 0.0
         self._approach_left: float | None = None   # m still to fly toward the last-seen position (PLAN)
+        self.aspect = config.amodal_aspect_init    # w / h of the target's unoccluded box (see amodal_size)
 
     @property
     def phase(self) -> Phase:
         return self.state.phase
+
+    def amodal(self, box: np.ndarray | None) -> np.ndarray | None:
+        """[cx, cy, w, h] with a too-narrow width or a too-short height restored from the learnt
+        aspect (centre kept); unchanged when ``amodal_size`` is off or the aspect is plausible."""
+        if box is None or not self.config.amodal_size:
+            return box
+        b = np.array(box, dtype=np.float64)
+        tol, a = self.config.amodal_tolerance, self.aspect
+        if b[2] < a * b[3] / tol:
+            b[2] = a * b[3]
+        elif b[2] > a * b[3] * tol:
+            b[3] = b[2] / a
+        return b
+
+    def _learn_aspect(self, det: Detections, j: int) -> None:
+        """Update the aspect from instance j when it is clean: not cut by the image border and
+        not overlapping another instance (then its box is the whole person)."""
+        b = det.boxes[j]
+        others = np.delete(det.boxes, j, axis=0)
+        if len(others) and _max_overlap_either(b, others) > 0.0:
+            return
+        h_img, w_img = (det.candidates[j].mask.shape if det.candidates[j].mask is not None else (None, None))
+        x1, y1, x2, y2 = b[0] - b[2] / 2, b[1] - b[3] / 2, b[0] + b[2] / 2, b[1] + b[3] / 2
+        if x1 <= 1 or y1 <= 1 or (w_img is not None and (x2 >= w_img - 1 or y2 >= h_img - 1)) or b[3] <= 0:
+            return
+        r = self.config.amodal_aspect_rate
+        self.aspect = float(np.clip((1 - r) * self.aspect + r * b[2] / b[3], 0.1, 3.0))
 
     def _appearance(self, image: np.ndarray, box: np.ndarray) -> float:
         feat, _ = self.detection.target_feature(image, self._frame_det, box, self.config.overlap_iou)
@@ -490,6 +553,7 @@ class OAVATPipeline:
                 self.tracking.correct(z, conf)
                 if j is not None:   # gated: enhance only from a segmented instance, never a raw box
                     ema = self.detection.enhance(det.features[j], det, z, j)
+                    self._learn_aspect(det, j)
                 elif det is not None and cfg.ema.gated:
                     ema = UpdateDecision(False, "no_candidate", float("nan"))
                 else:               # the paper's rule: the tracker crop, whatever it is
@@ -508,7 +572,8 @@ class OAVATPipeline:
                     # shortly after a loss the target cannot have changed size much: a fragment
                     # (a head above a car, an arm past a wall) or a person much nearer / farther
                     # is not it, and following its small box would make the drone charge
-                    allowed = np.array([_scale_ok(b, predicted, cfg.redetect_max_scale) for b in det.boxes])
+                    ref = self.amodal(predicted)
+                    allowed = np.array([_scale_ok(b, ref, cfg.redetect_max_scale) for b in det.boxes])
                 if predicted is not None:   # near the Kalman prediction first ...
                     res = self.detection.match(det, near=predicted, radius=cfg.redetect_radius, local_only=True,
                                                allowed=allowed)
@@ -539,6 +604,7 @@ class OAVATPipeline:
              dt: float) -> np.ndarray:
         h, w = image.shape[:2]
         phase = self.state.phase
+        box, predicted = self.amodal(box), self.amodal(predicted)
         if phase == Phase.TRACK and box is not None:
             return self.controller.act(box, (w, h), dt)
         if phase == Phase.PREDICT and predicted is not None:

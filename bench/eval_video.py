@@ -565,7 +565,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     config = {"segmenter": cfg.segmenter, "diagnostic": diagnostic, "dead_zone": cfg.dead_zone,
               "size_dead_zone": cfg.size_dead_zone, "resize_width": cfg.resize_width,
               "max_frames": cfg.max_frames, "reference": cfg.reference or "first valid GT crop",
-              "descriptor": "hsv_stripes_v1", "eps": EPS, "conf": cfg.conf}
+              "descriptor": "hsv_stripes_v2", "eps": EPS, "conf": cfg.conf}
     if diagnostic:
         config.update(gt_noise=cfg.gt_noise, gt_drop=cfg.gt_drop, distractors=cfg.distractors, seed=cfg.seed)
     result = {"sequences": per_seq, "average": avg, "config": config}

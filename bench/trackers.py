@@ -98,7 +98,7 @@ class _OAVAT:
         from algorithms.perception.ema import EMAConfig
         from algorithms.perception.prototype import build_prototype
         from algorithms.perception.segmenter import GivenTarget, LabelImageSegmenter
-        from algorithms.pipeline import OAVATPipeline, PipelineConfig
+        from algorithms.pipeline import OAVATPipeline, PipelineConfig, calibrated_config
         from algorithms.tracking.kalman import KalmanConfig
         from algorithms.types import Candidate, box_from_mask
         from service.sim_drone import reference_with_mask
@@ -106,7 +106,7 @@ class _OAVAT:
         rgb, mask = reference_with_mask(world)
         desc = HSVStripeDescriptor()
         proto = build_prototype(rgb, GivenTarget(Candidate(box_from_mask(mask), mask)), desc, augment=self.augment)
-        base = PipelineConfig()
+        base = calibrated_config(PipelineConfig(), desc.name)
         cfg = dataclasses.replace(base, augment=self.augment,
                                   ema=dataclasses.replace(base.ema, mode=self.ema),
                                   kalman=dataclasses.replace(base.kalman, mode=self.kalman))

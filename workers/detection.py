@@ -19,7 +19,7 @@ import numpy as np
 from algorithms.perception.ema import EMAConfig
 from algorithms.perception.prototype import Prototype, build_prototype
 from algorithms.perception.segmenter import GivenTarget
-from algorithms.pipeline import Detections as StageDetections, DetectionStage
+from algorithms.pipeline import Detections as StageDetections, DetectionStage, PipelineConfig, calibrated_config
 from algorithms.types import Candidate
 from protocol import (CandidateMsg, CategoryLabels, Detections, FrameDecoder, Keys, MessageDecoder,
                       PrototypeUpdate, TrackState)
@@ -37,12 +37,15 @@ class DetectionLogic:
     name = "detection"
 
     def __init__(self, segmenter: str = "sim", descriptor: str = "hsv", weights: str = "",
-                 descriptor_weights: str = "", eta_s: float = 0.5, ema: Optional[EMAConfig] = None,
+                 descriptor_weights: str = "", eta_s: Optional[float] = None, ema: Optional[EMAConfig] = None,
                  augment: bool = True, history: int = 16) -> None:
+        """`eta_s` None and the EMA gates: calibrated for the descriptor (`calibrated_config`)."""
         self.segmenter_name = segmenter
         self.segmenter = make_segmenter(segmenter, weights)
         self.descriptor = make_descriptor(descriptor, descriptor_weights)
-        self.eta_s, self.ema, self.augment = eta_s, ema, augment
+        cal = calibrated_config(PipelineConfig(ema=ema or EMAConfig()), self.descriptor.name)
+        self.eta_s = cal.eta_s if eta_s is None else eta_s
+        self.ema, self.augment = cal.ema, augment
         self.stage: Optional[DetectionStage] = None
         self.version = 0
         self.trigger = "labels" if segmenter == "sim" else "frame"
@@ -176,7 +179,8 @@ def _args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--segmenter-weights", default="")
     p.add_argument("--descriptor", default="hsv", choices=["hsv", "dinov3"])
     p.add_argument("--descriptor-weights", default="")
-    p.add_argument("--eta-s", type=float, default=0.5)
+    p.add_argument("--eta-s", type=float, default=None,
+                   help="prototype-match threshold (default: calibrated for the descriptor; paper 0.5 for DINOv3)")
     p.add_argument("--ema", default="ema", choices=["ema", "average", "none"])
     p.add_argument("--no-augment", action="store_true")
 

@@ -27,7 +27,7 @@ from typing import Any, Optional
 import numpy as np
 
 from algorithms.perception.prototype import Prototype
-from algorithms.pipeline import Detections as FrameDetections, OAVATPipeline, PipelineConfig
+from algorithms.pipeline import Detections as FrameDetections, OAVATPipeline, PipelineConfig, calibrated_config
 from algorithms.tracking.kalman import KalmanConfig
 from algorithms.tracking.state_machine import StateMachineConfig
 from algorithms.types import Candidate
@@ -60,10 +60,10 @@ class TrackingLogic:
 
     def __init__(self, config: Optional[PipelineConfig] = None, descriptor: str = "hsv",
                  descriptor_weights: str = "", max_detection_lag: int = 6) -> None:
-        base = config or PipelineConfig()
+        self.descriptor = make_descriptor(descriptor, descriptor_weights)
+        base = calibrated_config(config or PipelineConfig(), self.descriptor.name)
         # EMA is the detection worker's job; this copy of the prototype only follows its updates
         self.config = dataclasses.replace(base, ema=dataclasses.replace(base.ema, mode="none"))
-        self.descriptor = make_descriptor(descriptor, descriptor_weights)
         self.max_detection_lag = max_detection_lag
         self.pipeline: Optional[OAVATPipeline] = None
         self._version = -1  # the detection worker's target version the pipeline tracks
@@ -113,7 +113,7 @@ class TrackingLogic:
         yaw = cmd.yaw_rate if cmd is not None and cmd.source in ("track", "plan") else 0.0
         res = self.pipeline.step(pixels, header.stamp, detections=dets, executed_yaw_rate=yaw)
         kf = self.pipeline.tracking.kalman
-        box = kf.box
+        box = self.pipeline.amodal(kf.box)  # what the controller and the planner should see (amodal size)
         kalman = None if box is None else tuple(float(v) for v in np.concatenate([box, kf.velocity]))
         self._seq += 1
         return [(self._key_state, TrackState(

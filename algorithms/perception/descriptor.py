@@ -8,11 +8,12 @@ Backends
 - :class:`HSVStripeDescriptor` (CPU default): per horizontal body stripe
   (default head-torso / upper body / lower body), a joint hue-saturation
   histogram of chromatic pixels plus a value histogram of achromatic ones
-  (black/white/grey clothes carry no reliable hue). With ``soft=True`` each pixel
-  is split linearly between its two nearest bins on every axis (hue circular), so
-  a lighting change that moves a colour across a bin edge changes the descriptor a
-  little, not all at once (better rank-1 identification in the simulator, but not
-  a better closed loop with the pipeline's thresholds: see docs). Each stripe histogram is normalised to sum 1 and square-rooted, so the
+  (black/white/grey clothes carry no reliable hue). Each pixel is split linearly
+  between its two nearest bins on every axis (hue circular), so a lighting change
+  that moves a colour across a bin edge changes the descriptor a little, not all
+  at once (simulator, reference view vs drone views: rank-1 identification 0.947
+  with hard bins, 0.985 soft). Its cosine scale differs from DINOv3's: see
+  ``algorithms.pipeline.calibrated_config`` for the thresholds. Each stripe histogram is normalised to sum 1 and square-rooted, so the
   cosine of two descriptors is the mean Bhattacharyya coefficient of the stripes,
   in [0, 1]. ~0.15 ms/candidate.
   It distinguishes instances by clothing colour layout; it does *not* model
@@ -93,7 +94,7 @@ class HSVStripeConfig:
     v_bins: int = 6    # value bins of achromatic pixels
     sat_min: int = 50  # OpenCV S in [0, 255]; below this a pixel counts as achromatic
     val_min: int = 40  # very dark pixels are achromatic whatever their hue
-    soft: bool = False  # True: linear two-bin assignment ("hsv_stripes_v2", see bench prototype)
+    soft: bool = True  # linear two-bin assignment ("hsv_stripes_v2"; False: hard bins, "hsv_stripes_v1")
 
     def __post_init__(self) -> None:
         s = self.stripes
