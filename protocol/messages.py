@@ -107,10 +107,13 @@ class TrackState(_Base, tag="track"):
 
 class PlannedPath(_Base, tag="plan"):
     """A recovery path from the planner: waypoints (x forward, y left; metres) in the body frame
-    of the drone at the moment of `frame_seq`. `status`: "active", "abandoned", "gave_up"."""
+    of the drone at the moment of `frame_seq`. `status`: "active", "abandoned", "gave_up".
+    `look_at`: where the predicted box puts the hidden target (same frame, metres): the follower
+    keeps the camera on it (None: yaw along the path)."""
 
     plan_id: int
     waypoints: list[tuple[float, float]] = []
+    look_at: Optional[tuple[float, float]] = None
     status: str = "active"
     reason: str = ""
     latency_ms: float = 0.0

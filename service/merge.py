@@ -37,11 +37,12 @@ class BoxController(Protocol):
 
 class PathTracker(Protocol):
     """Follows a body-frame path (`algorithms.planning.follower.PathFollower`): `reset(waypoints
-    (T, 2) m)`, `step(dt > 0) -> action`, integrating its own commands as odometry; `done`."""
+    (T, 2) m, look_at (2,) m or None)`, `step(dt > 0) -> action`, integrating its own commands as
+    odometry (once `done` it hovers, still turning towards `look_at`); `done`."""
 
     done: bool
 
-    def reset(self, path: np.ndarray) -> None: ...
+    def reset(self, path: np.ndarray, look_at: Optional[np.ndarray] = None) -> None: ...
 
     def step(self, dt: float) -> np.ndarray: ...
 
@@ -154,14 +155,17 @@ class CommandMerger:
         if self._age(plan.frame_seq, now) > self.cfg.plan_timeout_s:
             return zero, "hover", "plan stale", st.frame_seq
         if plan.plan_id != self._following_plan:
-            self.follower.reset(np.asarray(plan.waypoints, dtype=np.float64))
+            look = None if plan.look_at is None else np.asarray(plan.look_at, dtype=np.float64)
+            self.follower.reset(np.asarray(plan.waypoints, dtype=np.float64), look_at=look)
             self._following_plan = plan.plan_id
-        if self._plan_done == plan.plan_id:
+        if self._plan_done == plan.plan_id and plan.look_at is None:
             return zero, "hover", "plan finished", plan.frame_seq
         action = self.follower.step(max(dt, 1e-3))
         if self.follower.done:
             self._plan_done = plan.plan_id
-            return zero, "hover", "plan finished", plan.frame_seq
+            if plan.look_at is None:
+                return zero, "hover", "plan finished", plan.frame_seq
+            return action, "plan", f"plan {plan.plan_id} finished, facing the target", plan.frame_seq
         return action, "plan", f"plan {plan.plan_id}", plan.frame_seq
 
     def command(self, now: float) -> Command:

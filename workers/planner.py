@@ -19,7 +19,7 @@ from typing import Any, Optional
 import numpy as np
 
 from algorithms.planning.planner import DiffusionPlanner, StraightLinePlanner
-from algorithms.planning.recovery import PlanSchedule
+from algorithms.planning.recovery import PlanSchedule, target_ground_point
 from protocol import FrameDecoder, Keys, MessageDecoder, PlannedPath, TrackState
 from workers.runtime import Input, Output, worker_main
 
@@ -73,11 +73,13 @@ class PlannerLogic:
     def on_event(self, name: str, msg: Any, now: float) -> list[Output]:
         return []
 
-    def _msg(self, status: str, reason: str, frame_seq: int, now: float, waypoints=(), latency_ms=0.0) -> Output:
+    def _msg(self, status: str, reason: str, frame_seq: int, now: float, waypoints=(), latency_ms=0.0,
+             look_at=None) -> Output:
         self._seq += 1
+        look = None if look_at is None else (float(look_at[0]), float(look_at[1]))
         return (self._key, PlannedPath(plan_id=self._plan_id, waypoints=[(float(x), float(y)) for x, y in waypoints],
-                                       status=status, reason=reason, latency_ms=latency_ms, seq=self._seq,
-                                       stamp=now, frame_seq=frame_seq))
+                                       look_at=look, status=status, reason=reason, latency_ms=latency_ms,
+                                       seq=self._seq, stamp=now, frame_seq=frame_seq))
 
     def step(self, trigger: Any, latest: dict[str, Any], now: float) -> list[Output]:
         frame = latest.get("frame")
@@ -113,7 +115,7 @@ class PlannerLogic:
         latency = (time.perf_counter() - t0) * 1e3
         self._plan_id += 1
         return [self._msg("active", f"plan {self.schedule.plans}/{self.schedule.max_plans}", st.frame_seq, now,
-                          path.waypoints, latency)]
+                          path.waypoints, latency, look_at=target_ground_point(box_norm))]
 
 
 def _args(p: argparse.ArgumentParser) -> None:

@@ -1,12 +1,16 @@
 """Pure-pursuit path follower: body-frame waypoints -> velocity actions.
 
 The path is given in the body frame at plan time and stored in an odometry frame anchored at the
-pose passed to ``reset``; each ``step`` updates the pose (from odometry, from a body-frame pose
+pose passed to ``reset``. With a ``look_at`` point (where the box says the hidden target is) the
+follower flies the path holonomically -- forward and lateral velocity towards the pursuit point --
+while it yaws to keep the camera on that point, so the target is in view the moment a line of
+sight opens, and it keeps facing it once the path ends; without one it is a unicycle pure pursuit
+(yaw along the path, no lateral velocity). Each step updates the pose each ``step`` updates the pose (from odometry, from a body-frame pose
 delta, or by integrating the previously commanded velocities over ``dt``) and re-expresses the path
 in the current body frame. Left and right turns use the same gains and limits (no asymmetry).
 
 Action (docs/CONVENTIONS.md): ``[v_forward m/s, v_lateral m/s (+ right), v_vertical m/s (+ up),
-yaw_rate rad/s (+ clockwise)]``; this follower commands v_lateral = v_vertical = 0.
+yaw_rate rad/s (+ clockwise)]``; this follower commands v_vertical = 0.
 Pure computation, never blocks.
 """
 from __future__ import annotations
@@ -34,7 +38,9 @@ class FollowerConfig:
         max_yaw_rate: |yaw rate| limit (rad/s).
         slowdown_m: speed ramps down linearly within this distance of the end.
         goal_tolerance_m: done when the end is closer than this.
-        turn_in_place_rad: when the pursuit point is more than this off the nose, v = 0 and only yaw.
+        turn_in_place_rad: when the pursuit point is more than this off the nose, v = 0 and only yaw
+            (unicycle mode only).
+        look_yaw_gain: yaw rate (rad/s) per radian of bearing to the ``look_at`` point.
     """
 
     lookahead_m: float = 0.6
@@ -44,9 +50,11 @@ class FollowerConfig:
     slowdown_m: float = 0.8
     goal_tolerance_m: float = 0.15
     turn_in_place_rad: float = math.radians(75.0)
+    look_yaw_gain: float = 2.0
 
     def __post_init__(self) -> None:
-        for name in ("lookahead_m", "max_speed", "max_yaw_rate", "slowdown_m", "goal_tolerance_m", "turn_in_place_rad"):
+        for name in ("lookahead_m", "max_speed", "max_yaw_rate", "slowdown_m", "goal_tolerance_m", "turn_in_place_rad",
+                     "look_yaw_gain"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"FollowerConfig.{name} must be > 0, got {getattr(self, name)}")
         if not 0 <= self.min_speed <= self.max_speed:
@@ -88,6 +96,7 @@ class PathFollower:
         self._last = np.zeros(4)
         self._progress = 0.0
         self._done = True
+        self._look: np.ndarray | None = None
 
     # ------------------------------------------------------------------ state
     @property
@@ -106,13 +115,16 @@ class PathFollower:
         start = self._point_at(self._progress)[None]
         return world_to_body(np.vstack([start, pts]), self._pose)
 
-    def reset(self, path: Path | np.ndarray, pose: np.ndarray | tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+    def reset(self, path: Path | np.ndarray, pose: np.ndarray | tuple[float, float, float] = (0.0, 0.0, 0.0),
+              look_at: np.ndarray | tuple[float, float] | None = None) -> None:
         """Start following ``path``.
 
         Args:
             path: a ``planner.Path`` or an (T, 2) array of body-frame waypoints (m) at ``pose``;
                 the start (0, 0) is implied.
             pose: (x, y, yaw) of the drone in the odometry frame when the path was planned.
+            look_at: (2,) body-frame point (m) at ``pose`` to keep the camera on (holonomic mode);
+                None = unicycle pure pursuit.
         """
         wp = np.asarray(getattr(path, "waypoints", path), dtype=np.float64)
         if wp.ndim != 2 or wp.shape[1] != 2 or len(wp) == 0 or not np.all(np.isfinite(wp)):
@@ -125,6 +137,12 @@ class PathFollower:
         self._progress = 0.0
         self._last = np.zeros(4)
         self._done = self._cum[-1] < self.config.goal_tolerance_m
+        self._look = None
+        if look_at is not None:
+            la = np.asarray(look_at, dtype=np.float64).reshape(2)
+            if not np.all(np.isfinite(la)):
+                raise ValueError(f"look_at must be 2 finite values, got {look_at!r}")
+            self._look = body_to_world(la[None], self._pose)[0]
 
     # ------------------------------------------------------------------ geometry helpers
     def _point_at(self, s: float) -> np.ndarray:
@@ -173,7 +191,7 @@ class PathFollower:
         else:
             self._pose = integrate_pose(self._pose, self._last, dt)
         if self._done:
-            self._last = np.zeros(4)
+            self._last = self._hold()
             return self._last.copy()
 
         cfg = self.config
@@ -184,7 +202,7 @@ class PathFollower:
         if dist_end < cfg.goal_tolerance_m or (self._cum[-1] - self._progress < 1e-6 and dist_end < cfg.lookahead_m
                                                  and self._behind(end)):
             self._done = True
-            self._last = np.zeros(4)
+            self._last = self._hold()
             return self._last.copy()
 
         target = self._point_at(self._progress + cfg.lookahead_m)
@@ -193,6 +211,11 @@ class PathFollower:
         local = world_to_body(target[None], self._pose)[0]
         dist = float(np.linalg.norm(local))
         alpha = math.atan2(local[1], local[0])
+        if self._look is not None:  # holonomic: translate towards the pursuit point, yaw at the target
+            remaining = self._cum[-1] - self._progress + float(np.linalg.norm(self._point_at(self._progress) - xy))
+            v = min(cfg.max_speed, max(cfg.max_speed * min(1.0, remaining / cfg.slowdown_m), cfg.min_speed))
+            self._last = action_from_body_velocity(v * math.cos(alpha), v * math.sin(alpha), 0.0, self._look_rate())
+            return self._last.copy()
         if abs(alpha) > cfg.turn_in_place_rad:
             v, omega = 0.0, math.copysign(cfg.max_yaw_rate, alpha)
         else:
@@ -207,6 +230,20 @@ class PathFollower:
             v = min(v, cfg.max_speed)
         self._last = action_from_body_velocity(v, 0.0, 0.0, omega)
         return self._last.copy()
+
+    def _look_rate(self) -> float:
+        """Yaw rate (rad/s, + counter-clockwise) turning the camera towards the look-at point."""
+        if self._look is None:
+            return 0.0
+        loc = world_to_body(self._look[None], self._pose)[0]
+        if float(np.linalg.norm(loc)) < 0.3:   # on top of it: no meaningful bearing
+            return 0.0
+        bearing = math.atan2(loc[1], loc[0])
+        return float(np.clip(self.config.look_yaw_gain * bearing, -self.config.max_yaw_rate, self.config.max_yaw_rate))
+
+    def _hold(self) -> np.ndarray:
+        """At the end of the path: hover, still turning towards the look-at point (if any)."""
+        return action_from_body_velocity(0.0, 0.0, 0.0, self._look_rate())
 
     def _behind(self, point: np.ndarray) -> bool:
         """True when ``point`` lies behind the drone (body x <= 0), i.e. it was passed."""

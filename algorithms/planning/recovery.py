@@ -17,6 +17,7 @@ from typing import Optional
 
 import numpy as np
 
+from algorithms.planning.camera import PinholeCamera
 from algorithms.planning.follower import FollowerConfig, PathFollower
 from algorithms.planning.planner import Planner
 
@@ -59,10 +60,15 @@ class RecoveryController:
     accepts_dt = True  # the pipeline passes the frame's dt
 
     def __init__(self, planner: Planner, dt: float = 0.1, schedule: Optional[PlanSchedule] = None,
-                 follower: Optional[FollowerConfig] = None, seed: int = 0) -> None:
+                 follower: Optional[FollowerConfig] = None, seed: int = 0, face_target: bool = True,
+                 camera: Optional[PinholeCamera] = None) -> None:
+        """``face_target``: follow each path holonomically while facing where the box puts the
+        target (``PathFollower`` look-at mode; back-projected with ``camera``), else unicycle."""
         if not dt > 0:
             raise ValueError(f"dt must be > 0 s, got {dt!r}")
         self.planner, self.dt = planner, dt
+        self.face_target = face_target
+        self.camera = camera or PinholeCamera()
         self.schedule = schedule or PlanSchedule()
         self.follower = PathFollower(follower)
         self._active = False
@@ -88,14 +94,24 @@ class RecoveryController:
         if decision == "plan":
             self._seed += 1
             path = self.planner.plan(image_rgb, box_norm, seed=self._seed)
-            self.follower.reset(path.waypoints)
+            self.follower.reset(path.waypoints, look_at=self.look_at(box_norm) if self.face_target else None)
             self.last_path, self._active = path, True
             self.plans_made += 1
         elif decision == "give_up":
             self._active = False
         if not self._active:
             return np.zeros(4)  # gave up: hover
-        action = self.follower.step(self.dt if dt is None or dt <= 0 else dt)
-        if self.follower.done:
-            return np.zeros(4)  # at the end of the path: wait there for the next plan
-        return action
+        # at the end of the path the follower hovers there (still facing the target) until the next plan
+        return self.follower.step(self.dt if dt is None or dt <= 0 else dt)
+
+    def look_at(self, box_norm: np.ndarray) -> np.ndarray:
+        return target_ground_point(box_norm, self.camera)
+
+
+def target_ground_point(box_norm: np.ndarray, camera: Optional[PinholeCamera] = None,
+                        max_range_m: float = 10.0) -> np.ndarray:
+    """(2,) body-frame metres (x forward, y left) where a normalised (predicted) person box puts
+    the target, range-clipped: the point a recovery path should keep the camera on."""
+    p = (camera or PinholeCamera()).box_to_ground_point(box_norm)
+    r = float(np.linalg.norm(p))
+    return p * (max_range_m / r) if r > max_range_m else p

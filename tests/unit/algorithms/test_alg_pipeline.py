@@ -235,15 +235,23 @@ def test_recovery_hook_plans_on_entering_plan_and_follows_with_the_frame_dt(occl
             return Path(np.array([[float(k), 0.0] for k in range(1, 9)]))
 
     planner = RecordingPlanner()
-    hook = RecoveryController(planner, dt=1.0, schedule=PlanSchedule(replan_every=1000, max_plans=3))
-    res = run(OAVATPipeline(PipelineConfig(state=StateMachineConfig(plan_after=5)), proto_of(occl), SEG, DESC,
-                            planner=hook), occl)
-    plan = [r for r in res if r.phase == Phase.PLAN]
-    assert plan and hook.plans_made == 1 and len(planner.boxes) == 1
-    b = planner.boxes[0]
-    assert b.shape == (4,) and np.all((b > 0) & (b < 1.5))           # a normalised predicted box
-    assert all(r.action[0] > 0 and r.action[1] == 0 for r in plan)   # following the path forward
-    assert not hook._active                                          # reset when PLAN ended
+    for face_target in (False, True):
+        planner = RecordingPlanner()
+        hook = RecoveryController(planner, dt=1.0, schedule=PlanSchedule(replan_every=1000, max_plans=3),
+                                  face_target=face_target)
+        res = run(OAVATPipeline(PipelineConfig(state=StateMachineConfig(plan_after=5)), proto_of(occl), SEG, DESC,
+                                planner=hook), occl)
+        plan = [r for r in res if r.phase == Phase.PLAN]
+        assert plan and hook.plans_made == 1 and len(planner.boxes) == 1
+        b = planner.boxes[0]
+        assert b.shape == (4,) and np.all((b > 0) & (b < 1.5))           # a normalised predicted box
+        assert all(r.action[0] > 0 for r in plan)                        # following the path forward
+        if not face_target:
+            assert all(r.action[1] == 0 for r in plan)                   # unicycle: no lateral velocity
+        else:   # the camera turns towards where the box puts the target while the path is flown
+            look = hook.look_at(b)
+            assert np.sign(plan[0].action[3]) == -np.sign(look[1]) or abs(look[1]) < 0.05
+        assert not hook._active                                          # reset when PLAN ended
 
 
 def test_motion_model_keeps_the_prediction_on_the_hidden_target(occl):

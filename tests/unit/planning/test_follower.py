@@ -86,3 +86,39 @@ def test_bad_inputs():
         f.reset(np.zeros((3, 3)))
     with pytest.raises(ValueError, match="max_speed"):
         FollowerConfig(max_speed=-1.0)
+
+
+def _fly(f, n=400, dt=0.05):
+    pose = np.zeros(3)
+    acts = []
+    for _ in range(n):
+        a = f.step(dt, odometry=pose)
+        acts.append(a)
+        pose = integrate_pose(pose, a, dt)
+    return pose, np.array(acts)
+
+
+def test_look_at_mode_flies_the_path_while_facing_the_target():
+    cfg = FollowerConfig()
+    path = np.stack([np.linspace(0.25, 2.0, 8), np.zeros(8)], axis=1)   # straight ahead, 2 m
+    look = np.array([2.0, 2.0])                                          # target ahead-left, behind a wall
+    f = PathFollower(cfg)
+    f.reset(path, look_at=look)
+    pose, acts = _fly(f)
+    assert f.done
+    assert np.linalg.norm(pose[:2] - [2.0, 0.0]) < 0.25                 # the path, not a turn towards the target
+    assert abs(math.atan2(look[1] - pose[1], look[0] - pose[0]) - pose[2]) < 0.1   # camera on the target
+    speeds = np.hypot(acts[:, 0], acts[:, 1])
+    assert speeds.max() <= cfg.max_speed + 1e-9 and np.abs(acts[:, 3]).max() <= cfg.max_yaw_rate + 1e-9
+    assert acts[0, 3] < 0                                                # target on the left: turn left (yaw_rate < 0)
+    assert np.abs(acts[:, 1]).max() > 0.1                                # ... so the path is flown sideways
+
+
+def test_look_at_mode_keeps_turning_to_the_target_once_done():
+    f = PathFollower()
+    f.reset(np.array([[0.05, 0.0]]), look_at=np.array([0.0, -3.0]))    # path shorter than the tolerance
+    assert f.done
+    a = f.step(0.1, odometry=np.zeros(3))
+    assert a[0] == 0 and a[1] == 0 and a[3] > 0                         # target on the right: turn right
+    with pytest.raises(ValueError, match="look_at"):
+        f.reset(np.array([[1.0, 0.0]]), look_at=np.array([np.nan, 0.0]))

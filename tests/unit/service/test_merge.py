@@ -13,7 +13,7 @@ class StraightFollower:
     def __init__(self, steps=3):
         self.steps, self.left, self.resets, self.done = steps, 0, 0, False
 
-    def reset(self, waypoints):
+    def reset(self, waypoints, look_at=None):
         self.left, self.resets, self.done = self.steps, self.resets + 1, False
 
     def step(self, dt):
@@ -86,6 +86,20 @@ def test_plan_phase_follows_fresh_plan_then_hovers_when_done():
     sources = [m.command(0.02 + 0.01 * i).source for i in range(5)]
     assert sources[:3] == ["plan"] * 3 and sources[3:] == ["hover", "hover"]
     assert m.follower.resets == 1
+
+
+def test_a_finished_plan_with_a_look_at_point_keeps_turning_to_the_target():
+    from algorithms.planning.follower import PathFollower
+    m = CommandMerger(MergeConfig(), FollowController(), PathFollower())
+    m.on_frame(1, 0.0)
+    m.on_track(_state(1, phase="plan", box=None, kalman=None))
+    m.on_plan(PlannedPath(plan_id=2, waypoints=[(0.05, 0.0)], look_at=(0.5, 3.0), frame_seq=1))  # already there
+    m.command(0.05)
+    c = m.command(0.1)   # (the first command of a merger has dt 0: the slew limit holds it at 0)
+    assert c.source == "plan" and "facing the target" in c.reason
+    assert c.action[0] == 0 and c.action[1] == 0 and c.action[3] < 0    # target on the left: turn left
+    m.on_plan(PlannedPath(plan_id=3, waypoints=[(0.05, 0.0)], frame_seq=1))                      # no look-at
+    assert m.command(0.15).source == "hover"
 
 
 def test_gave_up_plan_hovers_with_reason():
