@@ -21,6 +21,7 @@ A configuration whose parts do not exist yet (e.g. no planner checkpoint) is ref
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 from typing import Any, Callable, Optional, Protocol
 
@@ -107,7 +108,10 @@ class _OAVAT:
         desc = HSVStripeDescriptor()
         proto = build_prototype(rgb, GivenTarget(Candidate(box_from_mask(mask), mask)), desc, augment=self.augment)
         base = calibrated_config(PipelineConfig(), desc.name)
-        cfg = dataclasses.replace(base, augment=self.augment,
+        c = world.config   # the simulated camera turns with our yaw: compensate the Kalman box for it
+        hfov = 2 * math.degrees(math.atan(math.tan(math.radians(c.fov_diag_deg) / 2) * c.image_width
+                                          / math.hypot(c.image_width, c.image_height)))
+        cfg = dataclasses.replace(base, augment=self.augment, camera_hfov_deg=hfov,
                                   ema=dataclasses.replace(base.ema, mode=self.ema),
                                   kalman=dataclasses.replace(base.kalman, mode=self.kalman))
         self.hook = self._planner_factory(world.config.dt) if self._planner_factory else None
