@@ -117,14 +117,14 @@ class HSVStripeDescriptor:
         self.dim = self._per_stripe * (len(c.stripes) - 1)
 
     def _hist(self, hsv: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        return self._soft_hist(hsv, mask) if self.config.soft else self._hard_hist(hsv, mask)
+        """Histogram of the masked pixels of an (h, w, 3) OpenCV HSV stripe (sqrt of the mass)."""
+        h, s, v = (hsv[..., k][mask].astype(np.int32) for k in range(3))
+        chrom = (s >= self.config.sat_min) & (v >= self.config.val_min)
+        return self._soft_hist(h, s, v, chrom) if self.config.soft else self._hard_hist(h, s, v, chrom)
 
-    def _soft_hist(self, hsv: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    def _soft_hist(self, h: np.ndarray, s: np.ndarray, v: np.ndarray, chrom: np.ndarray) -> np.ndarray:
         c = self.config
-        h = hsv[..., 0][mask].astype(np.float64)
-        s = hsv[..., 1][mask].astype(np.float64)
-        v = hsv[..., 2][mask].astype(np.float64)
-        chrom = (s >= c.sat_min) & (v >= c.val_min)
+        h, s, v = h.astype(np.float64), s.astype(np.float64), v.astype(np.float64)
         n_sv = c.s_bins * c.cv_bins
         # bin coordinates with bin centres at integers: hue wraps, the other axes clamp
         hc, sc = h[chrom] * c.h_bins / 180.0 - 0.5, (s[chrom] - c.sat_min) * c.s_bins / (256 - c.sat_min) - 0.5
@@ -146,12 +146,8 @@ class HSVStripeDescriptor:
             return np.zeros(self._per_stripe)
         return np.sqrt(hist / total)
 
-    def _hard_hist(self, hsv: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    def _hard_hist(self, h: np.ndarray, s: np.ndarray, v: np.ndarray, chrom: np.ndarray) -> np.ndarray:
         c = self.config
-        h = hsv[..., 0][mask].astype(np.int32)
-        s = hsv[..., 1][mask].astype(np.int32)
-        v = hsv[..., 2][mask].astype(np.int32)
-        chrom = (s >= c.sat_min) & (v >= c.val_min)
         hb = np.minimum(h * c.h_bins // 180, c.h_bins - 1)
         sb = np.minimum((s - c.sat_min) * c.s_bins // max(256 - c.sat_min, 1), c.s_bins - 1)
         vb = np.minimum(v * c.v_bins // 256, c.v_bins - 1)

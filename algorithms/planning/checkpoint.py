@@ -61,8 +61,9 @@ def save_checkpoint(path: str | os.PathLike[str], model: TrajectoryDiffusion, *,
     os.replace(tmp, path)
 
 
-def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Load and validate the raw checkpoint dict (``weights_only=True``); raises CheckpointError."""
+def load_blob(path: str | os.PathLike[str], fmt: str, version: int) -> dict[str, Any]:
+    """``torch.load(weights_only=True)`` of a ``{"format": fmt, "version": version, ...}`` file;
+    CheckpointError when it is missing, unreadable, of another format or version."""
     p = Path(path)
     if not p.exists():
         raise CheckpointError(p, "file does not exist")
@@ -72,10 +73,17 @@ def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
         blob = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many types for truncated/garbage files
         raise CheckpointError(p, f"cannot be read by torch.load(weights_only=True): {type(exc).__name__}: {exc}") from exc
-    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
-        raise CheckpointError(p, f"not an {FORMAT} checkpoint (format={blob.get('format') if isinstance(blob, dict) else type(blob).__name__!r})")
-    if blob.get("version") != VERSION:
-        raise CheckpointError(p, f"unsupported version {blob.get('version')!r} (expected {VERSION})")
+    if not isinstance(blob, dict) or blob.get("format") != fmt:
+        raise CheckpointError(p, f"not an {fmt} checkpoint (format={blob.get('format') if isinstance(blob, dict) else type(blob).__name__!r})")
+    if blob.get("version") != version:
+        raise CheckpointError(p, f"unsupported version {blob.get('version')!r} (expected {version})")
+    return blob
+
+
+def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Load and validate the raw checkpoint dict (``weights_only=True``); raises CheckpointError."""
+    p = Path(path)
+    blob = load_blob(p, FORMAT, VERSION)
     for key in ("config_json", "model"):
         if key not in blob:
             raise CheckpointError(p, f"missing key {key!r}")

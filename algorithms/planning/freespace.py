@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from algorithms.planning.checkpoint import CheckpointError
+from algorithms.planning.checkpoint import CheckpointError, load_blob
 
 FORMAT = "oavat-freespace"
 VERSION = 1
@@ -205,16 +205,7 @@ def save_freespace(path: str | os.PathLike[str], net: FreeSpaceNet, meta: dict[s
 def load_freespace(path: str | os.PathLike[str], device: str = "cpu") -> tuple[FreeSpaceNet, dict[str, Any]]:
     """(net in eval mode, meta). Raises CheckpointError (missing, corrupt, wrong format, bad weights)."""
     p = Path(path)
-    if not p.is_file():
-        raise CheckpointError(p, "file does not exist" if not p.exists() else "not a regular file")
-    try:
-        blob = torch.load(p, map_location="cpu", weights_only=True)
-    except Exception as exc:  # truncated / garbage files raise many types
-        raise CheckpointError(p, f"cannot be read by torch.load(weights_only=True): {type(exc).__name__}: {exc}") from exc
-    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
-        raise CheckpointError(p, f"not an {FORMAT} checkpoint")
-    if blob.get("version") != VERSION:
-        raise CheckpointError(p, f"unsupported version {blob.get('version')!r} (expected {VERSION})")
+    blob = load_blob(p, FORMAT, VERSION)
     try:
         cfg = FreeSpaceConfig(**json.loads(blob["config_json"]))
         meta = json.loads(blob.get("meta_json", "{}"))
