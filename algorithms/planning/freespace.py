@@ -3,8 +3,10 @@
 The diffusion planner sees obstacles only through the image, and a single draw (or the medoid of
 several) can clip a corner. ``FreeSpaceNet`` predicts, from the same 160x120 tracker image, a
 body-frame occupancy map around the drone (obstacles inflated by the drone radius); the critic
-scores each sampled path by the highest predicted occupancy along it, and the planner keeps the
-medoid of the draws predicted clear. Target-agnostic: it needs no box. Trained on the planning
+scores each sampled path by the highest predicted occupancy along it, the planner keeps the
+medoid of the draws predicted clear, and the critic then nudges that path's waypoints down the
+gradient of the (blurred) predicted occupancy, anchored to where the planner put them
+(``FreeSpaceCritic.refine``). Target-agnostic: it needs no box. Trained on the planning
 data set's occupancy grids (``bench.planner.freespace_train``).
 
 Body-frame grid (``FreeSpaceConfig``): x forward in [x_min, x_max), y left in [y_min, y_max),
@@ -131,18 +133,39 @@ def path_costs(occupancy: np.ndarray, paths: np.ndarray, config: FreeSpaceConfig
     return costs
 
 
-class FreeSpaceCritic:
-    """Keeps the draws predicted clear: ``select(image, draws) -> indices`` of the draws whose
-    cost is below ``threshold`` (all draws with the lowest cost when none is). Blocking (~2 ms)."""
+@dataclass(frozen=True)
+class RefineConfig:
+    """Waypoint refinement: ``iterations`` gradient steps of ``step_m2`` (m per unit of occupancy
+    gradient, 1/m), each pulled back by ``anchor`` x (waypoint - planned waypoint); the occupancy
+    map is blurred by ``blur_cells`` (Gaussian sigma, cells) first. ``iterations`` 0 = off.
+    Chosen on 400 validation samples (collision 0.102 -> 0.007 for ADE +0.02 m)."""
 
-    def __init__(self, net: FreeSpaceNet, threshold: float = 0.5, device: str = "cpu") -> None:
+    iterations: int = 20
+    step_m2: float = 0.05
+    anchor: float = 0.05
+    blur_cells: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.iterations < 0 or not (self.step_m2 > 0 and 0 <= self.anchor < 1 and self.blur_cells >= 0):
+            raise ValueError(f"bad RefineConfig: {self}")
+
+
+class FreeSpaceCritic:
+    """Keeps the draws predicted clear: ``select(occupancy, draws) -> indices`` of the draws whose
+    cost is below ``threshold`` (all draws with the lowest cost when none is); ``refine(occupancy,
+    path)`` moves a path off predicted obstacles. Blocking (~2-3 ms per image on one core)."""
+
+    def __init__(self, net: FreeSpaceNet, threshold: float = 0.5, device: str = "cpu",
+                 refine: RefineConfig | None = None) -> None:
         if not 0.0 < threshold <= 1.0:
             raise ValueError(f"threshold must be in (0, 1], got {threshold!r}")
         self.net, self.threshold, self.device = net.to(device).eval(), float(threshold), device
+        self.refine_config = refine or RefineConfig()
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str], threshold: float = 0.5, device: str = "cpu") -> "FreeSpaceCritic":
-        return cls(load_freespace(path, device=device)[0], threshold=threshold, device=device)
+    def load(cls, path: str | os.PathLike[str], threshold: float = 0.5, device: str = "cpu",
+             refine: RefineConfig | None = None) -> "FreeSpaceCritic":
+        return cls(load_freespace(path, device=device)[0], threshold=threshold, device=device, refine=refine)
 
     @property
     def config(self) -> FreeSpaceConfig:
@@ -159,6 +182,39 @@ class FreeSpaceCritic:
         if keep.size == 0:
             keep = np.flatnonzero(cost <= cost.min() + 1e-9)
         return keep
+
+    def refine(self, occupancy: np.ndarray, path: np.ndarray) -> np.ndarray:
+        """(T, 2) body-frame waypoints (start (0, 0) implied) -> the same, moved down the gradient
+        of the blurred predicted occupancy (waypoints and segment midpoints both push)."""
+        rc = self.refine_config
+        w0 = np.asarray(path, dtype=np.float64)
+        if rc.iterations == 0:
+            return w0.copy()
+        f = np.asarray(occupancy, dtype=np.float64)
+        if rc.blur_cells > 0:
+            import cv2
+            f = cv2.GaussianBlur(f, (0, 0), rc.blur_cells)
+        gx, gy = np.gradient(f, self.config.cell_m)  # per metre along x (rows) and y (columns)
+        w = w0.copy()
+        for _ in range(rc.iterations):
+            mids = 0.5 * (np.vstack([np.zeros((1, 2)), w[:-1]]) + w)
+            g = _sample_field(gx, gy, w, self.config)
+            gm = _sample_field(gx, gy, mids, self.config)
+            g += 0.5 * gm + 0.5 * np.vstack([gm[1:], np.zeros((1, 2))])  # a midpoint moves both its ends
+            w = w - rc.step_m2 * g - rc.anchor * (w - w0)
+        return w
+
+
+def _sample_field(gx: np.ndarray, gy: np.ndarray, pts: np.ndarray, config: FreeSpaceConfig) -> np.ndarray:
+    """Bilinear samples of the gradient field at (N, 2) body-frame points (clamped to the grid) -> (N, 2)."""
+    nx, ny = gx.shape
+    i = np.clip((pts[:, 0] - config.x_min) / config.cell_m - 0.5, 0.0, nx - 1.001)
+    j = np.clip((pts[:, 1] - config.y_min) / config.cell_m - 0.5, 0.0, ny - 1.001)
+    i0, j0 = np.floor(i).astype(int), np.floor(j).astype(int)
+    di, dj = i - i0, j - j0
+    out = [f[i0, j0] * (1 - di) * (1 - dj) + f[i0 + 1, j0] * di * (1 - dj) + f[i0, j0 + 1] * (1 - di) * dj
+           + f[i0 + 1, j0 + 1] * di * dj for f in (gx, gy)]
+    return np.stack(out, axis=1)
 
 
 # ----------------------------------------------------------------------------- labels and files

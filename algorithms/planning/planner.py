@@ -90,7 +90,8 @@ class DiffusionPlanner:
         ``samples`` > 1 draws that many paths per plan (one batch) and returns their medoid, the
         sample closest to all the others: it discards the outlier modes a single draw can land in.
         ``critic`` (with ``samples`` > 1): the medoid is taken among the draws the free-space
-        critic predicts clear of obstacles (see ``algorithms.planning.freespace``).
+        critic predicts clear of obstacles, then refined off predicted obstacles (see
+        ``algorithms.planning.freespace``).
         """
         self.model = model.to(device).eval()
         self.device = device
@@ -171,7 +172,7 @@ class DiffusionPlanner:
         if self.critic is None:
             return np.stack([medoid(p) for p in paths])
         occ = self.critic.occupancy(images[::k])
-        return np.stack([medoid(p[self.critic.select(o, p)]) for p, o in zip(paths, occ)])
+        return np.stack([self.critic.refine(o, medoid(p[self.critic.select(o, p)])) for p, o in zip(paths, occ)])
 
 
 def medoid(paths: np.ndarray) -> np.ndarray:

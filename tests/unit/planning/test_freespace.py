@@ -87,3 +87,22 @@ def test_missing_and_corrupt_checkpoints_get_clear_errors(tmp_path):
     torch.save({"format": "something-else"}, tmp_path / "other.pt")
     with pytest.raises(CheckpointError, match="not an oavat-freespace"):
         load_freespace(tmp_path / "other.pt")
+
+
+def test_refine_moves_a_path_off_a_predicted_obstacle_and_leaves_a_clear_one():
+    from algorithms.planning.freespace import RefineConfig
+    occ = np.zeros(CFG.shape, dtype=np.float32)
+    centres = CFG.cell_centres()
+    occ[(np.abs(centres[..., 0] - 2.0) < 0.5) & (centres[..., 1] > -0.1) & (centres[..., 1] < 1.0)] = 1.0
+    grazing = np.stack([np.linspace(0.5, 4.0, 8), np.full(8, -0.15)], axis=1)   # clips the block's edge
+    critic = FreeSpaceCritic(FreeSpaceNet(CFG))
+    out = critic.refine(occ, grazing)
+    assert out.shape == grazing.shape
+    assert path_costs(occ, out[None], CFG)[0] < path_costs(occ, grazing[None], CFG)[0]
+    assert np.abs(out - grazing).max() < 0.6                                  # nudged, not replanned
+    clear = np.stack([np.linspace(0.5, 4.0, 8), np.full(8, -2.0)], axis=1)
+    assert np.allclose(critic.refine(occ, clear), clear, atol=1e-3)
+    off = FreeSpaceCritic(FreeSpaceNet(CFG), refine=RefineConfig(iterations=0))
+    assert np.array_equal(off.refine(occ, grazing), grazing)
+    with pytest.raises(ValueError):
+        RefineConfig(iterations=-1)
