@@ -438,16 +438,15 @@ class OAVATPipeline:
             b[3] = b[2] / a
         return b
 
-    def _learn_aspect(self, det: Detections, j: int) -> None:
-        """Update the aspect from instance j when it is clean: not cut by the image border and
-        not overlapping another instance (then its box is the whole person)."""
+    def _learn_aspect(self, det: Detections, j: int, image_size: tuple[int, int]) -> None:
+        """Update the aspect from instance j when it is clean: not cut by the border of the
+        (W, H) image and not overlapping another instance (then its box is the whole person)."""
         b = det.boxes[j]
         others = np.delete(det.boxes, j, axis=0)
         if len(others) and _max_overlap_either(b, others) > 0.0:
             return
-        h_img, w_img = (det.candidates[j].mask.shape if det.candidates[j].mask is not None else (None, None))
-        x1, y1, x2, y2 = b[0] - b[2] / 2, b[1] - b[3] / 2, b[0] + b[2] / 2, b[1] + b[3] / 2
-        if x1 <= 1 or y1 <= 1 or (w_img is not None and (x2 >= w_img - 1 or y2 >= h_img - 1)) or b[3] <= 0:
+        x1, y1, x2, y2 = xywh_to_xyxy(b)
+        if x1 <= 1 or y1 <= 1 or x2 >= image_size[0] - 1 or y2 >= image_size[1] - 1:
             return
         r = self.config.amodal_aspect_rate
         self.aspect = float(np.clip((1 - r) * self.aspect + r * b[2] / b[3], 0.1, 3.0))
@@ -553,7 +552,7 @@ class OAVATPipeline:
                 self.tracking.correct(z, conf)
                 if j is not None:   # gated: enhance only from a segmented instance, never a raw box
                     ema = self.detection.enhance(det.features[j], det, z, j)
-                    self._learn_aspect(det, j)
+                    self._learn_aspect(det, j, (image_rgb.shape[1], image_rgb.shape[0]))
                 elif det is not None and cfg.ema.gated:
                     ema = UpdateDecision(False, "no_candidate", float("nan"))
                 else:               # the paper's rule: the tracker crop, whatever it is

@@ -99,6 +99,7 @@ class _OAVAT:
         from algorithms.perception.ema import EMAConfig
         from algorithms.perception.prototype import build_prototype
         from algorithms.perception.segmenter import GivenTarget, LabelImageSegmenter
+        from algorithms.planning.camera import PinholeCamera
         from algorithms.pipeline import OAVATPipeline, PipelineConfig, calibrated_config
         from algorithms.tracking.kalman import KalmanConfig
         from algorithms.types import Candidate, box_from_mask
@@ -109,8 +110,7 @@ class _OAVAT:
         proto = build_prototype(rgb, GivenTarget(Candidate(box_from_mask(mask), mask)), desc, augment=self.augment)
         base = calibrated_config(PipelineConfig(), desc.name)
         c = world.config   # the simulated camera turns with our yaw: compensate the Kalman box for it
-        hfov = 2 * math.degrees(math.atan(math.tan(math.radians(c.fov_diag_deg) / 2) * c.image_width
-                                          / math.hypot(c.image_width, c.image_height)))
+        hfov = math.degrees(PinholeCamera(c.image_width, c.image_height, c.fov_diag_deg).hfov_rad)
         cfg = dataclasses.replace(base, augment=self.augment, camera_hfov_deg=hfov,
                                   ema=dataclasses.replace(base.ema, mode=self.ema),
                                   kalman=dataclasses.replace(base.kalman, mode=self.kalman))

@@ -98,7 +98,6 @@ class CommandMerger:
         self.track: Optional[TrackState] = None
         self.plan: Optional[PlannedPath] = None
         self._following_plan = -1
-        self._plan_done = -1
         self._last_action = np.zeros(4)
         self._last_time: Optional[float] = None
         self._limits = np.array([cfg.max_v_forward, cfg.max_v_lateral, cfg.max_v_vertical, cfg.max_yaw_rate])
@@ -158,11 +157,8 @@ class CommandMerger:
             look = None if plan.look_at is None else np.asarray(plan.look_at, dtype=np.float64)
             self.follower.reset(np.asarray(plan.waypoints, dtype=np.float64), look_at=look)
             self._following_plan = plan.plan_id
-        if self._plan_done == plan.plan_id and plan.look_at is None:
-            return zero, "hover", "plan finished", plan.frame_seq
-        action = self.follower.step(max(dt, 1e-3))
+        action = self.follower.step(max(dt, 1e-3))   # once done: hover, turning to look_at if any
         if self.follower.done:
-            self._plan_done = plan.plan_id
             if plan.look_at is None:
                 return zero, "hover", "plan finished", plan.frame_seq
             return action, "plan", f"plan {plan.plan_id} finished, facing the target", plan.frame_seq

@@ -115,7 +115,7 @@ class DiffusionPlanner:
         """
         from algorithms.planning.checkpoint import load_checkpoint
         model, _ = load_checkpoint(path, device=device)
-        if critic is not None and not hasattr(critic, "select"):
+        if isinstance(critic, (str, os.PathLike)):
             from algorithms.planning.freespace import FreeSpaceCritic
             critic = FreeSpaceCritic.load(critic, device=device)
         return cls(model, num_steps=num_steps, device=device, samples=samples, critic=critic)

@@ -37,12 +37,12 @@ def test_the_aspect_is_learnt_only_from_clean_instance_boxes():
     mask = np.zeros((120, 160), bool)
     mask[30:90, 60:81] = True                                   # 21 x 60 px, inside the image
     det = Detections([Candidate(np.array([70.5, 60.0, 21.0, 60.0]), mask)], np.zeros((1, DESC.dim), np.float32))
-    p._learn_aspect(det, 0)
+    p._learn_aspect(det, 0, (160, 120))
     assert np.isclose(p.aspect, 21.0 / 60.0)
     cut = np.zeros((120, 160), bool)
     cut[60:120, 60:90] = True                                   # cut by the bottom edge: not the whole person
     det = Detections([Candidate(np.array([75.0, 90.0, 30.0, 60.0]), cut)], np.zeros((1, DESC.dim), np.float32))
-    p._learn_aspect(det, 0)
+    p._learn_aspect(det, 0, (160, 120))
     assert np.isclose(p.aspect, 21.0 / 60.0)
 
 
