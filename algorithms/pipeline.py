@@ -29,6 +29,7 @@ box puts the target (``lost_approach_speed``), then hovers and yaws toward it.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass, field
@@ -42,6 +43,7 @@ from algorithms.perception.ema import EMAConfig, PrototypeUpdater, UpdateDecisio
 from algorithms.perception.matching import MatchResult, cosine_similarity, match_prototype
 from algorithms.perception.prototype import Prototype
 from algorithms.perception.segmenter import Segmenter
+from algorithms.tracking.ground import GroundConfig, GroundTracker, Odometry, camera_from_hfov
 from algorithms.tracking.kalman import ConfidenceKalman, KalmanConfig
 from algorithms.tracking.sot import DCFConfig, DCFTracker
 from algorithms.tracking.state_machine import Phase, StateMachineConfig, Transition, TrackStateMachine
@@ -79,6 +81,7 @@ class PipelineConfig:
     lost_approach_speed: float = 1.0   # m/s (0 = hover at once, the previous behaviour)
     nominal_distance_m: float = 2.5    # distance at which the box height is follow.desired_height_frac
     max_approach_m: float = 6.0
+    lost_pursuit: bool = True          # ... unless world-frame coasting is on: then follow its prediction
     snap: bool = True             # re-initialise a drifted tracker on a clear prototype match
     snap_min_iou: float = 0.1     # ... that still overlaps the tracker box (drift, not a jump)
     max_unassociated: int = 5     # detector frames in a row with no candidate under the tracker box -> lost
@@ -104,6 +107,13 @@ class PipelineConfig:
     switch_requires_instance: bool = False  # True: only while the tracker box is on a segmented instance
     switch_margin: float = 0.15        # TRACK: re-acquire on another candidate that beats the tracked one's
     #                                    prototype similarity by this much (inf = never)
+    # World-frame coasting (algorithms/tracking/ground.py): while the target is hidden, the
+    # predicted box is the projection of a ground-plane constant-velocity filter fed by the
+    # tracked boxes and dead-reckoned from the executed commands, not the image-space Kalman
+    # box (which cannot see the drone's own translation). Needs camera_hfov_deg > 0; off with
+    # kalman.mode "none"; its measurement noise is confidence-aware only in "confidence" mode.
+    ground_coast: bool = True
+    ground: GroundConfig = field(default_factory=GroundConfig)
     ema: EMAConfig = field(default_factory=EMAConfig)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
     tracker: DCFConfig = field(default_factory=DCFConfig)
@@ -417,7 +427,9 @@ class OAVATPipeline:
         self._frame_sim: float | None = None
         self._n = 0
         self._unassociated = 0
-        self._last_yaw_rate = 0.0
+        self._last_action = np.zeros(4)
+        self.odometry = Odometry()
+        self.ground: GroundTracker | None = None   # made on the first frame (needs the image size)
         self._approach_left: float | None = None   # m still to fly toward the last-seen position (PLAN)
         self.aspect = config.amodal_aspect_init    # w / h of the target's unoccluded box (see amodal_size)
 
@@ -451,18 +463,32 @@ class OAVATPipeline:
         r = self.config.amodal_aspect_rate
         self.aspect = float(np.clip((1 - r) * self.aspect + r * b[2] / b[3], 0.1, 3.0))
 
+    def _ground_for(self, image: np.ndarray) -> GroundTracker | None:
+        """The world-frame coasting filter (None when off; see PipelineConfig.ground_coast)."""
+        cfg = self.config
+        if not cfg.ground_coast or cfg.camera_hfov_deg <= 0 or cfg.kalman.mode == "none":
+            return None
+        h, w = image.shape[:2]
+        if self.ground is None or (self.ground.camera.width, self.ground.camera.height) != (w, h):
+            mode = "linear" if cfg.kalman.mode == "linear" else "confidence"
+            gcfg = dataclasses.replace(cfg.ground, mode=mode, lam=cfg.kalman.lam, gamma=cfg.kalman.gamma)
+            self.ground = GroundTracker(camera_from_hfov(w, h, cfg.camera_hfov_deg), gcfg)
+        return self.ground
+
     def _appearance(self, image: np.ndarray, box: np.ndarray) -> float:
         feat, _ = self.detection.target_feature(image, self._frame_det, box, self.config.overlap_iou)
         self._frame_sim = self.detection.similarity(feat)
         return self._frame_sim
 
     def step(self, image_rgb: np.ndarray, stamp: float, aux: Any = None, *,
-             detections: "Detections | None | object" = _DETECT, executed_yaw_rate: float | None = None) -> StepResult:
+             detections: "Detections | None | object" = _DETECT,
+             executed_action: np.ndarray | None = None) -> StepResult:
         """One frame. By default Seg + Desc run here (lock-step). A caller that detects elsewhere
         (the service's detection worker) passes ``detections``: the frame's candidates and
         features, or None when no detection is available for this frame (tracker only, as
-        between detector frames). ``executed_yaw_rate`` (rad/s): the yaw rate actually flown
-        since the previous frame, for the ego-rotation compensation; default: our own action."""
+        between detector frames). ``executed_action`` (4,): the command actually flown since
+        the previous frame, for the ego-motion compensation (yaw in the image, dead reckoning
+        for the world-frame coasting). Default: our own previous action."""
         validate_image(image_rgb)
         stamp = float(stamp)
         if not math.isfinite(stamp):
@@ -474,20 +500,27 @@ class OAVATPipeline:
         self._n += 1
         cfg = self.config
         phase = self.state.phase
-        if executed_yaw_rate is not None:
-            self._last_yaw_rate = float(executed_yaw_rate)
+        if executed_action is not None:
+            a = np.asarray(executed_action, dtype=np.float64).reshape(-1)
+            if a.shape != (4,) or not np.all(np.isfinite(a)):
+                raise ValueError(f"executed_action must be 4 finite values, got {executed_action!r}")
+            self._last_action = a.copy()
+        ground = self._ground_for(image_rgb)
+        if ground is not None:
+            self.odometry.advance(self._last_action, dt)
+            ground.predict(dt, coasting=phase != Phase.TRACK)
         det: Detections | None = None
         if detections is not _DETECT:
             det = detections  # type: ignore[assignment]
         elif phase != Phase.TRACK or (self._n % cfg.detect_every == 0):
             det = self.detection.detect(image_rgb, aux)
         self._frame_det, self._frame_sim = det, None
-        if cfg.camera_hfov_deg > 0 and dt > 0 and self._last_yaw_rate != 0.0 and self.tracking.kalman.initialized:
+        if cfg.camera_hfov_deg > 0 and dt > 0 and self._last_action[3] != 0.0 and self.tracking.kalman.initialized:
             # the drone turned by yaw_rate * dt since the last frame (our own command): everything,
             # the target included, moved the other way in the image; the Kalman filter models the
             # target's motion, not the camera's, so move its box (TRACK and coasting alike)
             fx = 0.5 * image_rgb.shape[1] / math.tan(math.radians(cfg.camera_hfov_deg) / 2)
-            self.tracking.kalman.shift(-fx * math.tan(self._last_yaw_rate * dt))
+            self.tracking.kalman.shift(-fx * math.tan(self._last_action[3] * dt))
         events: list[Transition] = []
         box_out, conf, sim, ema = None, 0.0, None, None
 
@@ -550,6 +583,8 @@ class OAVATPipeline:
             confident = conf >= cfg.eta_c
             if confident:
                 self.tracking.correct(z, conf)
+                if ground is not None:
+                    ground.update(self.amodal(z), conf, self.odometry)
                 if j is not None:   # gated: enhance only from a segmented instance, never a raw box
                     ema = self.detection.enhance(det.features[j], det, z, j)
                     self._learn_aspect(det, j, (image_rgb.shape[1], image_rgb.shape[0]))
@@ -564,6 +599,8 @@ class OAVATPipeline:
             predicted = self.tracking.coast(dt) if self.tracking.kalman.initialized else None
             if predicted is not None and math.isfinite(cfg.coast_velocity_tau_s):
                 self.tracking.kalman.damp_velocity(math.exp(-dt / cfg.coast_velocity_tau_s))
+            if ground is not None and ground.initialized and phase != Phase.DETECT:
+                predicted = ground.box(self.odometry, self.aspect)
             res = None
             if det is not None and len(det):
                 allowed = None
@@ -586,16 +623,22 @@ class OAVATPipeline:
                 self._unassociated = 0
                 box_out, sim = cand.box.copy(), float(res.scores[res.index])
                 conf = 1.0
+                if ground is not None:
+                    ground.update(self.amodal(box_out), conf, self.odometry)
             events += self.state.step(matched=box_out is not None)
             if self.state.phase == Phase.DETECT and phase != Phase.DETECT:
                 self.tracking.kalman.clear()  # gave up: forget the stale prediction
+                if ground is not None:
+                    ground.clear()
         if phase == Phase.PLAN and self.state.phase != Phase.PLAN and hasattr(self.planner, "reset"):
             self.planner.reset()   # PLAN ended (re-acquired / gave up): the next PLAN plans afresh
         predicted_box = self.tracking.kalman.box
+        if self.state.phase in (Phase.PREDICT, Phase.PLAN) and ground is not None and ground.initialized:
+            predicted_box = ground.box(self.odometry, self.aspect)
         if self.state.phase != Phase.PLAN:
             self._approach_left = None
         action = self._act(image_rgb, box_out, predicted_box, dt)
-        self._last_yaw_rate = float(action[3])
+        self._last_action = np.asarray(action, dtype=np.float64).copy()
         return StepResult(self.state.phase, box_out, conf, action, events, predicted_box, sim, ema,
                           0 if det is None else len(det), snapped)
 
@@ -618,8 +661,11 @@ class OAVATPipeline:
                     if a.shape != (4,) or not np.all(np.isfinite(a)):
                         raise ValueError(f"planner must return a finite (4,) action, got {a!r}")
                     return a
-            self.controller.reset()
             cfg = self.config
+            if cfg.lost_pursuit and self.ground is not None and self.ground.initialized:
+                # no plan: keep following the world-frame prediction (it slows to a stop)
+                return self.controller.act(predicted, (w, h), dt)
+            self.controller.reset()
             ex = float(np.clip((predicted[0] - w / 2) / (w / 2), -1, 1))
             if self._approach_left is None:   # entering PLAN: how far away was the target?
                 d = cfg.nominal_distance_m * cfg.follow.desired_height_frac * h / max(float(predicted[3]), 1.0)

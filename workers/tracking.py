@@ -12,8 +12,10 @@ segmenter and descriptor itself:
 - the prototype is the detection worker's: a new target version starts over, EMA updates (made
   there, off this hot path) replace the vector; this worker never updates it itself. The
   detection worker republishes its prototype every second, so a restarted tracker picks it up;
-- the yaw rate the service actually commanded (`cmd/velocity`) drives the pipeline's
-  ego-rotation compensation, not the pipeline's own (unused) action.
+- the command the service actually sent (`cmd/velocity`) drives the pipeline's ego-motion
+  compensation (the yaw in the Kalman box, the dead reckoning of the world-frame coasting), not
+  the pipeline's own (unused) action; while coasting the published box is the pipeline's
+  prediction (world-frame when `PipelineConfig.ground_coast` is on).
 
 Publishes one `TrackState` per frame.
 """
@@ -110,10 +112,15 @@ class TrackingLogic:
             dets = to_frame_detections(det_msg, self.pipeline.detection.prototype.size)
             self._used_det = det_msg.frame_seq
         cmd: Optional[VelocityCommand] = latest.get("command")
-        yaw = cmd.yaw_rate if cmd is not None and cmd.source in ("track", "plan") else 0.0
-        res = self.pipeline.step(pixels, header.stamp, detections=dets, executed_yaw_rate=yaw)
+        # what the vehicle was last told to fly (hover, idle and land carry their own zeros): the
+        # ego-motion the Kalman box and the world-frame coasting must take out
+        flown = np.zeros(4) if cmd is None else np.array([cmd.v_forward, cmd.v_lateral, cmd.v_vertical, cmd.yaw_rate])
+        res = self.pipeline.step(pixels, header.stamp, detections=dets, executed_action=flown)
         kf = self.pipeline.tracking.kalman
-        box = self.pipeline.amodal(kf.box)  # what the controller and the planner should see (amodal size)
+        coasting = res.phase.value in ("predict", "plan") and res.predicted_box is not None
+        # what the controller and the planner should see: amodal size; while coasting, the
+        # pipeline's prediction (the world-frame one when that is on)
+        box = self.pipeline.amodal(res.predicted_box if coasting else kf.box)
         kalman = None if box is None else tuple(float(v) for v in np.concatenate([box, kf.velocity]))
         self._seq += 1
         return [(self._key_state, TrackState(

@@ -167,7 +167,8 @@ class PathFollower:
 
     # ------------------------------------------------------------------ control
     def step(self, dt: float, odometry: np.ndarray | tuple[float, float, float] | None = None,
-             pose_delta: np.ndarray | tuple[float, float, float] | None = None) -> np.ndarray:
+             pose_delta: np.ndarray | tuple[float, float, float] | None = None,
+             look_at: np.ndarray | tuple[float, float] | None = None) -> np.ndarray:
         """Advance one control tick.
 
         Args:
@@ -175,6 +176,8 @@ class PathFollower:
                 neither ``odometry`` nor ``pose_delta`` is given.
             odometry: absolute (x, y, yaw) in the odometry frame of ``reset``.
             pose_delta: motion (dx, dy, dyaw) since the previous step, in the previous body frame.
+            look_at: (holonomic mode) a new look-at point, (2,) m in the body frame *now*, e.g.
+                a hidden target's prediction that walks on; None keeps the previous one.
         Returns:
             (4,) action [v_f, v_l, v_v, yaw_rate] per CONVENTIONS.md; zeros once ``done``.
         """
@@ -190,6 +193,11 @@ class PathFollower:
             self._pose = np.array([xy[0], xy[1], float(wrap_angle(self._pose[2] + d[2]))])
         else:
             self._pose = integrate_pose(self._pose, self._last, dt)
+        if look_at is not None and self._look is not None:
+            la = np.asarray(look_at, dtype=np.float64).reshape(2)
+            if not np.all(np.isfinite(la)):
+                raise ValueError(f"look_at must be 2 finite values, got {look_at!r}")
+            self._look = body_to_world(la[None], self._pose)[0]
         if self._done:
             self._last = self._hold()
             return self._last.copy()

@@ -183,6 +183,20 @@ class FreeSpaceCritic:
             keep = np.flatnonzero(cost <= cost.min() + 1e-9)
         return keep
 
+    def line_clear(self, occupancy: np.ndarray, goal: np.ndarray) -> bool:
+        """Whether the straight segment from the drone to ``goal`` (2,) m (body frame), shrunk
+        along itself into the grid (one cell of margin), stays under the threshold."""
+        c = self.config
+        g = np.asarray(goal, dtype=np.float64).reshape(2)
+        if not np.all(np.isfinite(g)):
+            raise ValueError(f"goal must be 2 finite values, got {goal!r}")
+        scale = 1.0
+        for v, lo, hi in ((g[0], c.x_min, c.x_max), (g[1], c.y_min, c.y_max)):
+            lim = (hi - c.cell_m) if v > 0 else (lo + c.cell_m)
+            if v != 0 and abs(v) > abs(lim):
+                scale = min(scale, lim / v)
+        return bool(path_costs(occupancy, (g * scale)[None, None], c)[0] < self.threshold)
+
     def refine(self, occupancy: np.ndarray, path: np.ndarray) -> np.ndarray:
         """(T, 2) body-frame waypoints (start (0, 0) implied) -> the same, moved down the gradient
         of the blurred predicted occupancy (waypoints and segment midpoints both push)."""

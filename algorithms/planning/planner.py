@@ -153,6 +153,19 @@ class DiffusionPlanner:
         return Path(wp, source="diffusion" if self.uses_box else "diffusion-nobox",
                     latency_ms=(time.perf_counter() - t0) * 1e3)
 
+    def line_clear(self, image_rgb: np.ndarray, goal_body: np.ndarray) -> bool | None:
+        """Whether the critic predicts the straight segment from the drone to ``goal_body`` (2,)
+        m (body frame; clipped to the critic's grid) clear of obstacles; None without a critic.
+        Blocking, one CNN forward pass (~5 ms on this CPU)."""
+        if self.critic is None:
+            return None
+        import torch
+
+        c = self.critic.config
+        img = _check_image(image_rgb, c.image_width, c.image_height)
+        img = np.ascontiguousarray(img) if img.flags.writeable else img.copy()
+        return self.critic.line_clear(self.critic.occupancy(torch.from_numpy(img)[None])[0], goal_body)
+
     def sample_paths(self, images, boxes, generator) -> np.ndarray:
         """Batched plans: images (B, H, W, 3) uint8 tensor, boxes (B, 4) tensor or None ->
         (B, T, 2) float64 metres; with `samples` > 1 each is the medoid of that many draws."""

@@ -61,13 +61,19 @@ class RecoveryController:
 
     def __init__(self, planner: Planner, dt: float = 0.1, schedule: Optional[PlanSchedule] = None,
                  follower: Optional[FollowerConfig] = None, seed: int = 0, face_target: bool = True,
-                 camera: Optional[PinholeCamera] = None) -> None:
+                 camera: Optional[PinholeCamera] = None, track_look_at: bool = True,
+                 direct_when_clear: bool = False) -> None:
         """``face_target``: follow each path holonomically while facing where the box puts the
-        target (``PathFollower`` look-at mode; back-projected with ``camera``), else unicycle."""
+        target (``PathFollower`` look-at mode; back-projected with ``camera``), else unicycle;
+        ``track_look_at``: that point follows every frame's box, not only the one planned on;
+        ``direct_when_clear``: at a plan tick whose straight line to the target (less a
+        ``standoff_m``) the planner's critic predicts clear, return None (the caller pursues)."""
         if not dt > 0:
             raise ValueError(f"dt must be > 0 s, got {dt!r}")
         self.planner, self.dt = planner, dt
-        self.face_target = face_target
+        self.face_target, self.track_look_at = face_target, track_look_at
+        self.direct_when_clear, self.standoff_m = direct_when_clear, 1.0
+        self.direct_plans = 0   # plan ticks of this loss handed to direct pursuit (line predicted clear)
         self.camera = camera or PinholeCamera()
         self.schedule = schedule or PlanSchedule()
         self.follower = PathFollower(follower)
@@ -88,9 +94,19 @@ class RecoveryController:
         """The PLAN phase ended (re-acquired or gave up): the next loss plans afresh."""
         self.schedule.reset()
         self._active = False
+        self.direct_plans = 0
 
-    def __call__(self, image_rgb: np.ndarray, box_norm: np.ndarray, dt: Optional[float] = None) -> np.ndarray:
+    def __call__(self, image_rgb: np.ndarray, box_norm: np.ndarray, dt: Optional[float] = None) -> Optional[np.ndarray]:
         decision = self.schedule.tick()
+        if decision == "plan" and self.direct_when_clear:
+            # nothing predicted between the drone and where the target should be: there is no
+            # obstacle to plan around, so hand back to the caller's direct pursuit until the
+            # next plan tick (None); a blocked line plans as usual
+            goal = self.look_at(box_norm)
+            goal = goal * max(0.0, 1.0 - self.standoff_m / max(float(np.linalg.norm(goal)), 1e-6))
+            if getattr(self.planner, "line_clear", None) is not None and self.planner.line_clear(image_rgb, goal):
+                self._active, self.direct_plans = False, self.direct_plans + 1
+                return None
         if decision == "plan":
             self._seed += 1
             path = self.planner.plan(image_rgb, box_norm, seed=self._seed)
@@ -100,9 +116,12 @@ class RecoveryController:
         elif decision == "give_up":
             self._active = False
         if not self._active:
-            return np.zeros(4)  # gave up: hover
+            # gave up: hover; between plan ticks of a direct pursuit: the caller's pursuit
+            return None if self.direct_plans and not self.schedule.gave_up else np.zeros(4)
         # at the end of the path the follower hovers there (still facing the target) until the next plan
-        return self.follower.step(self.dt if dt is None or dt <= 0 else dt)
+        # the box may move between plans (a world-frame prediction walks on): face where it is now
+        look = self.look_at(box_norm) if self.face_target and self.track_look_at and decision != "plan" else None
+        return self.follower.step(self.dt if dt is None or dt <= 0 else dt, look_at=look)
 
     def look_at(self, box_norm: np.ndarray) -> np.ndarray:
         return target_ground_point(box_norm, self.camera)

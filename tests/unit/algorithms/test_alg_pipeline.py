@@ -261,3 +261,36 @@ def test_motion_model_keeps_the_prediction_on_the_hidden_target(occl):
         res = run(OAVATPipeline(PipelineConfig(kalman=KalmanConfig(mode=mode)), proto, SEG, DESC), occl)
         err[mode] = np.mean([abs(res[i].predicted_box[0] - occl.boxes[i][0]) for i in range(50, 70)])
     assert err["confidence"] < 5.0 < 10.0 < err["none"]   # measured ~1.5 px vs ~18 px
+
+
+def test_recovery_hands_a_clear_line_back_to_direct_pursuit():
+    from algorithms.planning.planner import Path
+    from algorithms.planning.recovery import PlanSchedule, RecoveryController
+
+    class CriticPlanner:   # the Planner interface plus the critic's line check, answer scripted
+        def __init__(self, clear):
+            self.clear, self.plans, self.goals = clear, 0, []
+
+        def plan(self, image, box_norm, seed=None):
+            self.plans += 1
+            return Path(np.array([[float(k), 0.0] for k in range(1, 9)]))
+
+        def line_clear(self, image, goal):
+            self.goals.append(np.asarray(goal))
+            return self.clear
+
+    img, box = np.zeros((120, 160, 3), np.uint8), np.array([0.5, 0.55, 0.15, 0.5])
+    for clear in (True, False):
+        planner = CriticPlanner(clear)
+        hook = RecoveryController(planner, dt=0.1, schedule=PlanSchedule(replan_every=3, max_plans=2),
+                                  direct_when_clear=True)
+        out = [hook(img, box) for _ in range(7)]
+        if clear:   # no obstacle predicted: the caller pursues (None) until the schedule gives up
+            assert out[:6] == [None] * 6 and planner.plans == 0 and hook.direct_plans == 2
+            assert np.array_equal(out[6], np.zeros(4))                  # gave up: hover
+            goal, target = planner.goals[0], hook.look_at(box)
+            assert np.linalg.norm(target) - np.linalg.norm(goal) == pytest.approx(hook.standoff_m)
+        else:
+            assert planner.plans == 2 and all(isinstance(a, np.ndarray) for a in out)
+        hook.reset()
+        assert hook.direct_plans == 0

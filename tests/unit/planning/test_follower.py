@@ -122,3 +122,16 @@ def test_look_at_mode_keeps_turning_to_the_target_once_done():
     assert a[0] == 0 and a[1] == 0 and a[3] > 0                         # target on the right: turn right
     with pytest.raises(ValueError, match="look_at"):
         f.reset(np.array([[1.0, 0.0]]), look_at=np.array([np.nan, 0.0]))
+
+
+def test_look_at_point_moves_with_each_step_in_the_current_body_frame():
+    f = PathFollower()
+    f.reset(np.array([[0.05, 0.0]]), look_at=np.array([3.0, 0.0]))     # done at once: hover and face it
+    assert f.step(0.1, odometry=np.zeros(3))[3] == pytest.approx(0.0)
+    # the hidden target is now predicted to the right of the (unmoved) drone: turn right
+    assert f.step(0.1, odometry=np.zeros(3), look_at=np.array([3.0, -2.0]))[3] > 0
+    # ... and the point stays where it was put in the world once the drone turns towards it
+    a = f.step(0.1, odometry=np.array([0.0, 0.0, math.atan2(-2.0, 3.0)]))
+    assert a[3] == pytest.approx(0.0, abs=1e-9)
+    with pytest.raises(ValueError, match="look_at"):
+        f.step(0.1, look_at=np.array([np.inf, 0.0]))

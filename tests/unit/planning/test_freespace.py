@@ -106,3 +106,16 @@ def test_refine_moves_a_path_off_a_predicted_obstacle_and_leaves_a_clear_one():
     assert np.array_equal(off.refine(occ, grazing), grazing)
     with pytest.raises(ValueError):
         RefineConfig(iterations=-1)
+
+
+def test_line_clear_sees_a_block_between_the_drone_and_the_goal():
+    occ = np.zeros(CFG.shape, dtype=np.float32)
+    centres = CFG.cell_centres()
+    occ[(np.abs(centres[..., 0] - 2.0) < 0.3) & (np.abs(centres[..., 1]) < 0.5)] = 0.9  # block straight ahead
+    critic = FreeSpaceCritic(FreeSpaceNet(CFG))
+    assert not critic.line_clear(occ, np.array([3.0, 0.0]))        # through the block
+    assert critic.line_clear(occ, np.array([1.5, 0.0]))            # stops short of it
+    assert critic.line_clear(occ, np.array([3.0, 2.5]))            # beside it
+    assert critic.line_clear(occ, np.array([30.0, 20.0]))          # far goal: shrunk into the grid
+    with pytest.raises(ValueError, match="finite"):
+        critic.line_clear(occ, np.array([np.nan, 0.0]))

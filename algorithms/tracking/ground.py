@@ -1,0 +1,207 @@
+"""World-frame target motion for coasting through occlusions (beyond the paper).
+
+The paper's Kalman filter (``kalman.py``) lives in the image. While the target is hidden the
+drone keeps moving, and a box coasting in the image cannot tell the drone's motion from the
+target's: fly toward a hidden target and its predicted box never grows, turn and it never
+moves (we compensate the turn, not the translation). A person walks on the ground, so this
+module filters *where on the ground* the target is:
+
+- :class:`Odometry` dead-reckons the drone's planar pose (x, y m, yaw rad, CCW) in a frame fixed
+  at the start, from the executed commands (docs/CONVENTIONS.md: [v_forward, v_lateral (+ right),
+  v_vertical, yaw_rate (+ clockwise)]). Exact in the kinematic simulator except when an obstacle
+  stops the drone; on a Tello it drifts like any dead reckoning (seconds of coasting only).
+- :class:`GroundTracker` back-projects each confident (amodal) tracker box to a ground point
+  (``PinholeCamera.box_to_ground_point``: range from the box height), moves it into the
+  odometry frame and runs a constant-velocity Kalman filter (filterpy) on state
+  ``[X, Y, VX, VY]`` (m, m/s). Its measurement noise grows with range (range from a box height
+  is good to ~``range_noise_frac``) and, in ``confidence`` mode, with the paper's
+  sigma^2(c_t) (Eq. 8): ``R = (noise_floor_m + range_noise_frac * range)^2 (1 + conf_gain *
+  sigma^2(c)) I``; ``linear`` mode drops the confidence term (the linear-KF ablation).
+  While coasting the velocity decays with ``velocity_tau_s`` (people stop and turn), and
+  :meth:`GroundTracker.box` projects the prediction back into the image: the predicted box the
+  controller follows, re-detection searches around, and the planner is conditioned on.
+
+All calls are pure CPU, non-blocking, microseconds.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from algorithms.planning.camera import PinholeCamera
+from algorithms.tracking.kalman import sigma2
+
+__all__ = ["Odometry", "GroundConfig", "GroundTracker", "camera_from_hfov"]
+
+GROUND_MODES = ("linear", "confidence")
+
+
+@dataclass
+class Odometry:
+    """Planar pose of the drone in its start frame: x, y (m), yaw (rad, CCW from +x)."""
+
+    x: float = 0.0
+    y: float = 0.0
+    yaw: float = 0.0
+
+    def advance(self, action: np.ndarray, dt: float) -> None:
+        """Integrate one executed command (4,) over ``dt`` s: translate along the current
+        heading, then turn (the simulator's order)."""
+        if not dt > 0:
+            return
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (4,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"executed action must be 4 finite values, got {action!r}")
+        bx, by = a[0], -a[1]                       # body: x forward, y left (lateral + = right)
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        self.x += (bx * c - by * s) * dt
+        self.y += (bx * s + by * c) * dt
+        self.yaw = math.remainder(self.yaw - a[3] * dt, 2 * math.pi)   # yaw_rate + = clockwise
+
+    def to_world(self, p_body: np.ndarray) -> np.ndarray:
+        """(2,) body-frame point (x forward, y left) -> (2,) odometry frame."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return np.array([self.x + p_body[0] * c - p_body[1] * s, self.y + p_body[0] * s + p_body[1] * c])
+
+    def to_body(self, p_world: np.ndarray) -> np.ndarray:
+        """(2,) odometry-frame point -> (2,) body frame."""
+        dx, dy = p_world[0] - self.x, p_world[1] - self.y
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return np.array([dx * c + dy * s, -dx * s + dy * c])
+
+
+@dataclass(frozen=True)
+class GroundConfig:
+    """See the module docstring. Distances in m, speeds m/s, times s."""
+
+    mode: str = "confidence"
+    person_height_m: float = 1.71     # nominal height behind the box-height range estimate
+    noise_floor_m: float = 0.1
+    range_noise_frac: float = 0.1
+    conf_gain: float = 10.0           # R multiplier per unit sigma^2(c) (confidence mode)
+    accel_std: float = 1.0            # white-noise acceleration, m/s^2
+    init_vel_std: float = 1.0
+    velocity_tau_s: float = 3.0       # coasting: the velocity decays with this time constant
+    reinit_distance_m: float = 1.5    # a re-acquisition this far from the prediction restarts the filter
+    lam: float = 15.0
+    gamma: float = 0.4
+
+    def __post_init__(self) -> None:
+        if self.mode not in GROUND_MODES:
+            raise ValueError(f"GroundConfig.mode must be one of {GROUND_MODES}, got {self.mode!r}")
+        for name in ("person_height_m", "noise_floor_m", "accel_std", "init_vel_std", "velocity_tau_s",
+                     "reinit_distance_m"):
+            v = getattr(self, name)
+            if not v > 0:
+                raise ValueError(f"GroundConfig.{name} must be > 0, got {v!r}")
+        if not (self.range_noise_frac >= 0 and self.conf_gain >= 0):
+            raise ValueError("GroundConfig.range_noise_frac and conf_gain must be >= 0")
+
+
+def camera_from_hfov(width: int, height: int, hfov_deg: float, height_m: float = 1.6,
+                     pitch_deg: float = -8.0) -> PinholeCamera:
+    """The pinhole camera with this horizontal FOV (deg) at this image size (px)."""
+    f = 0.5 * width / math.tan(math.radians(hfov_deg) / 2)
+    diag = 2 * math.degrees(math.atan(0.5 * math.hypot(width, height) / f))
+    return PinholeCamera(width, height, diag, height_m, pitch_deg)
+
+
+class GroundTracker:
+    """Constant-velocity Kalman filter of the target's ground position in the odometry frame.
+
+    ``update(box_px, c, odom)`` while tracking, ``predict(dt, coasting)`` every frame,
+    ``box(odom, aspect)`` the prediction as an image box [cx, cy, w, h] px (None when the
+    point is behind the camera or the filter is not started).
+    """
+
+    def __init__(self, camera: PinholeCamera, config: GroundConfig | None = None) -> None:
+        self.camera = camera
+        self.config = config or GroundConfig()
+        self._kf: KalmanFilter | None = None
+
+    max_bearing_deg = 60.0
+
+    @property
+    def initialized(self) -> bool:
+        return self._kf is not None
+
+    @property
+    def position(self) -> np.ndarray | None:
+        """(2,) odometry-frame metres, or None."""
+        return None if self._kf is None else self._kf.x[:2, 0].copy()
+
+    @property
+    def velocity(self) -> np.ndarray | None:
+        """(2,) m/s in the odometry frame, or None."""
+        return None if self._kf is None else self._kf.x[2:, 0].copy()
+
+    def clear(self) -> None:
+        self._kf = None
+
+    def measure(self, box_px: np.ndarray, odom: Odometry) -> np.ndarray:
+        """(2,) odometry-frame ground point of the person in ``box_px`` [cx, cy, w, h]."""
+        p = self.camera.box_to_ground_point(self.camera.normalize_box(box_px), self.config.person_height_m)
+        return odom.to_world(p)
+
+    def _noise(self, range_m: float, confidence: float) -> np.ndarray:
+        cfg = self.config
+        std = cfg.noise_floor_m + cfg.range_noise_frac * range_m
+        k = 1.0 + (cfg.conf_gain * sigma2(confidence, cfg.lam, cfg.gamma) if cfg.mode == "confidence" else 0.0)
+        return np.eye(2) * std ** 2 * k
+
+    def _start(self, z: np.ndarray, r: np.ndarray) -> None:
+        kf = KalmanFilter(dim_x=4, dim_z=2)
+        kf.x = np.array([[z[0]], [z[1]], [0.0], [0.0]])
+        kf.H = np.hstack([np.eye(2), np.zeros((2, 2))])
+        kf.P = np.diag([r[0, 0], r[1, 1], self.config.init_vel_std ** 2, self.config.init_vel_std ** 2])
+        self._kf = kf
+
+    def update(self, box_px: np.ndarray, confidence: float, odom: Odometry) -> np.ndarray:
+        """Fuse one box; returns the measured ground point (2,). A measurement further than
+        ``reinit_distance_m`` from the prediction (a re-acquisition elsewhere) restarts the filter."""
+        z = self.measure(box_px, odom)
+        r = self._noise(float(np.hypot(*(z - [odom.x, odom.y]))), confidence)
+        if self._kf is None or np.hypot(*(z - self._kf.x[:2, 0])) > self.config.reinit_distance_m:
+            self._start(z, r)
+        else:
+            self._kf.update(z.reshape(2, 1), R=r)
+        return z
+
+    def predict(self, dt: float, coasting: bool = False) -> None:
+        """Advance ``dt`` s (constant velocity); ``coasting`` also decays the velocity."""
+        if self._kf is None or not dt > 0:
+            return
+        f = np.eye(4)
+        f[0, 2] = f[1, 3] = dt
+        q1 = self.config.accel_std ** 2 * np.array([[dt ** 4 / 4, dt ** 3 / 2], [dt ** 3 / 2, dt ** 2]])
+        q = np.zeros((4, 4))
+        q[np.ix_([0, 2], [0, 2])] = q1
+        q[np.ix_([1, 3], [1, 3])] = q1
+        self._kf.predict(F=f, Q=q)
+        if coasting:
+            self._kf.x[2:, 0] *= math.exp(-dt / self.config.velocity_tau_s)
+
+    def box(self, odom: Odometry, aspect: float) -> np.ndarray | None:
+        """The predicted person as a box [cx, cy, w, h] px in the current image (w = aspect * h),
+        or None if not started. A point beside or behind the drone is moved to a bearing of at
+        most ``max_bearing_deg`` (same range, min 0.5 m), so its box lies off the image on that
+        side: the follow controller then turns toward it at full rate."""
+        if self._kf is None:
+            return None
+        p = odom.to_body(self._kf.x[:2, 0])
+        bearing = math.atan2(p[1], p[0])
+        limit = math.radians(self.max_bearing_deg)
+        if abs(bearing) > limit or p[0] < 0.5:
+            r, b = max(float(np.hypot(*p)), 0.5), float(np.clip(bearing, -limit, limit))
+            p = np.array([r * math.cos(b), r * math.sin(b)])
+            p[0] = max(p[0], 0.5)
+        # cx and h invert box_to_ground_point exactly (pitch neglected there); the row comes
+        # from the full pinhole model (it only drives the altitude hold)
+        f = self.camera.focal_px
+        h = f * self.config.person_height_m / p[0]
+        cx = 0.5 * self.camera.width - f * p[1] / p[0]
+        uv, _ = self.camera.project(np.array([[p[0], p[1], 0.0], [p[0], p[1], self.config.person_height_m]]))
+        return np.array([cx, 0.5 * (uv[0, 1] + uv[1, 1]), aspect * h, h])

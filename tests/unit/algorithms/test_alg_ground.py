@@ -1,0 +1,97 @@
+"""World-frame coasting (algorithms/tracking/ground.py): odometry, back-projection, CV prediction."""
+import math
+
+import numpy as np
+import pytest
+
+from algorithms.tracking.ground import GroundConfig, GroundTracker, Odometry, camera_from_hfov
+from algorithms.tracking.kalman import sigma2
+
+
+def test_camera_from_hfov_round_trips_the_fov():
+    cam = camera_from_hfov(160, 120, 70.2)
+    assert math.degrees(cam.hfov_rad) == pytest.approx(70.2, abs=1e-6)
+    assert cam.diag_fov_deg == pytest.approx(82.6, abs=0.01)   # the Tello's diagonal FOV at 4:3
+
+
+def test_odometry_follows_the_command_conventions():
+    o = Odometry()
+    o.advance(np.array([1.0, 0.0, 0.0, 0.0]), 2.0)      # 2 m forward along +x
+    assert (o.x, o.y) == pytest.approx((2.0, 0.0))
+    o.advance(np.array([0.0, 1.0, 0.0, 0.0]), 1.0)      # lateral + = right = -y at yaw 0
+    assert (o.x, o.y) == pytest.approx((2.0, -1.0))
+    o.advance(np.array([0.0, 0.0, 0.0, math.pi / 2]), 1.0)  # yaw_rate + = clockwise
+    assert o.yaw == pytest.approx(-math.pi / 2)
+    o.advance(np.array([1.0, 0.0, 0.0, 0.0]), 1.0)      # now heading -y
+    assert (o.x, o.y) == pytest.approx((2.0, -2.0))
+    p = np.array([3.0, 1.0])
+    assert o.to_body(o.to_world(p)) == pytest.approx(p)
+    with pytest.raises(ValueError, match="4 finite"):
+        o.advance(np.array([np.nan, 0, 0, 0]), 0.1)
+
+
+def test_box_round_trip_and_a_hidden_walker_is_extrapolated_in_the_world():
+    cam = camera_from_hfov(160, 120, 70.2)
+    g = GroundTracker(cam, GroundConfig(velocity_tau_s=1e9))
+    odom = Odometry()
+    box = np.array([80.0, 70.0, 24.5, 70.0])
+    g.update(box, 1.0, odom)
+    got = g.box(odom, 0.35)
+    assert got[[0, 2, 3]] == pytest.approx(box[[0, 2, 3]])
+    # a person walking left (+y) at 1 m/s, 3 m ahead, seen for 2 s at 10 Hz by a hovering drone
+    f = cam.focal_px
+    for k in range(21):
+        y = 0.1 * k
+        g.predict(0.1)
+        h = f * 1.71 / 3.0
+        g.update(np.array([80 - f * y / 3.0, 60.0, 0.35 * h, h]), 1.0, odom)
+    assert g.velocity == pytest.approx([0.0, 1.0], abs=0.1)
+    # hidden for 1 s while the drone flies 1 m forward: the prediction is 2 m ahead, 3 m left
+    for _ in range(10):
+        odom.advance(np.array([1.0, 0, 0, 0]), 0.1)
+        g.predict(0.1, coasting=True)
+    assert odom.to_body(g.position) == pytest.approx([2.0, 3.0], abs=0.2)
+    b = g.box(odom, 0.35)
+    # 56 deg to the left: beyond the image, on its left, as tall as a person at that range
+    assert b[0] < 0 and b[3] == pytest.approx(f * 1.71 / 2.0, rel=0.1)
+
+
+def test_a_point_behind_the_drone_becomes_a_box_off_that_side():
+    cam = camera_from_hfov(160, 120, 70.2)
+    g = GroundTracker(cam)
+    odom = Odometry()
+    g.update(np.array([150.0, 60.0, 20.0, 60.0]), 1.0, odom)   # right of centre
+    odom.advance(np.array([0.0, 0.0, 0.0, -2.0]), 1.0)          # turn 2 rad left: it is behind-right
+    b = g.box(odom, 0.35)
+    assert np.all(np.isfinite(b)) and b[0] > cam.width and b[3] > 0
+
+
+def test_low_confidence_gives_a_smaller_gain_and_a_far_jump_restarts():
+    cam = camera_from_hfov(160, 120, 70.2)
+    moves = {}
+    for c in (1.0, 0.5):
+        g = GroundTracker(cam)
+        odom = Odometry()
+        g.update(np.array([80.0, 60.0, 20.0, 60.0]), 1.0, odom)
+        before = g.position
+        g.update(np.array([75.0, 60.0, 20.0, 60.0]), c, odom)
+        moves[c] = float(np.hypot(*(g.position - before)))
+    assert moves[0.5] < moves[1.0]
+    cfg = GroundConfig()
+    assert sigma2(0.5) > sigma2(1.0)
+    linear = GroundTracker(cam, GroundConfig(mode="linear"))
+    assert linear._noise(3.0, 0.5) == pytest.approx(linear._noise(3.0, 1.0))
+    # a re-acquisition metres away restarts the filter at the measurement, velocity zero
+    g = GroundTracker(cam)
+    odom = Odometry()
+    g.update(np.array([80.0, 60.0, 20.0, 60.0]), 1.0, odom)
+    z = g.update(np.array([10.0, 60.0, 10.0, 30.0]), 1.0, odom)
+    assert g.position == pytest.approx(z) and g.velocity == pytest.approx([0.0, 0.0])
+    assert cfg.reinit_distance_m < float(np.hypot(*z))
+
+
+def test_config_errors_are_clear():
+    with pytest.raises(ValueError, match="mode"):
+        GroundConfig(mode="none")
+    with pytest.raises(ValueError, match="velocity_tau_s"):
+        GroundConfig(velocity_tau_s=0.0)
