@@ -22,6 +22,7 @@ from typing import Optional, Protocol
 
 import numpy as np
 
+from algorithms.planning.recovery import target_ground_point
 from protocol import PlannedPath, TrackState
 from service.config import MergeConfig
 
@@ -44,7 +45,7 @@ class PathTracker(Protocol):
 
     def reset(self, path: np.ndarray, look_at: Optional[np.ndarray] = None) -> None: ...
 
-    def step(self, dt: float) -> np.ndarray: ...
+    def step(self, dt: float, look_at: Optional[np.ndarray] = None) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)
@@ -157,7 +158,12 @@ class CommandMerger:
             look = None if plan.look_at is None else np.asarray(plan.look_at, dtype=np.float64)
             self.follower.reset(np.asarray(plan.waypoints, dtype=np.float64), look_at=look)
             self._following_plan = plan.plan_id
-        action = self.follower.step(max(dt, 1e-3))   # once done: hover, turning to look_at if any
+        # a coasting (world-frame) prediction walks on between plans: keep facing where it is now
+        look = None
+        if plan.look_at is not None and st.box is not None and st.box[3] > 0:
+            look = target_ground_point(np.asarray(st.box, dtype=np.float64)
+                                       / [st.frame_width, st.frame_height, st.frame_width, st.frame_height])
+        action = self.follower.step(max(dt, 1e-3), look_at=look)   # once done: hover, turning to look_at
         if self.follower.done:
             if plan.look_at is None:
                 return zero, "hover", "plan finished", plan.frame_seq

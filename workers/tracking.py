@@ -121,7 +121,11 @@ class TrackingLogic:
         # what the controller and the planner should see: amodal size; while coasting, the
         # pipeline's prediction (the world-frame one when that is on)
         box = self.pipeline.amodal(res.predicted_box if coasting else kf.box)
-        kalman = None if box is None else tuple(float(v) for v in np.concatenate([box, kf.velocity]))
+        # the image velocity the merge extrapolates with: the box filter's while tracking; none
+        # for a coasting prediction (a projection of the ground filter, whose image motion is not
+        # that filter's velocity)
+        vel = np.zeros(4) if coasting else kf.velocity
+        kalman = None if box is None else tuple(float(v) for v in np.concatenate([box, vel]))
         self._seq += 1
         return [(self._key_state, TrackState(
             phase=res.phase.value, frame_width=w, frame_height=h,

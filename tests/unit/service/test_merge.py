@@ -16,7 +16,7 @@ class StraightFollower:
     def reset(self, waypoints, look_at=None):
         self.left, self.resets, self.done = self.steps, self.resets + 1, False
 
-    def step(self, dt):
+    def step(self, dt, look_at=None):
         if self.left == 0:
             self.done = True
             return np.zeros(4)
@@ -100,6 +100,20 @@ def test_a_finished_plan_with_a_look_at_point_keeps_turning_to_the_target():
     assert c.action[0] == 0 and c.action[1] == 0 and c.action[3] < 0    # target on the left: turn left
     m.on_plan(PlannedPath(plan_id=3, waypoints=[(0.05, 0.0)], frame_seq=1))                      # no look-at
     assert m.command(0.15).source == "hover"
+
+
+def test_the_look_at_point_follows_the_coasting_box_of_each_track_state():
+    from algorithms.planning.follower import PathFollower
+    m = CommandMerger(MergeConfig(), FollowController(), PathFollower())
+    m.on_frame(1, 0.0)
+    m.on_track(_state(1, phase="plan", box=(20.0, 60.0, 20.0, 60.0)))            # predicted left
+    m.on_plan(PlannedPath(plan_id=2, waypoints=[(0.05, 0.0)], look_at=(0.5, 3.0), frame_seq=1))
+    m.command(0.05)
+    assert m.command(0.1).action[3] < 0                                           # turn left
+    m.on_frame(2, 0.1)
+    m.on_track(_state(2, phase="plan", box=(150.0, 60.0, 20.0, 60.0)))           # it walked on, right
+    m.command(0.15)
+    assert m.command(0.25).action[3] > 0                                          # turn right
 
 
 def test_gave_up_plan_hovers_with_reason():
