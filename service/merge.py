@@ -7,6 +7,7 @@ stored as they arrive; `command(now)` decides from their ages:
     no video for hover_after_no_video_s          -> hover
     track state missing or its frame too old     -> hover (watchdog)
     phase "plan" with a fresh active path        -> path follower
+    phase "plan", fresh "direct" (line clear)    -> box controller on the (coasting) box
     phase "track"/"predict" with a box           -> box controller on the box extrapolated to now
     otherwise ("detect", plan not ready, ...)     -> hover
 
@@ -149,6 +150,12 @@ class CommandMerger:
         zero, plan = np.zeros(4), self.plan
         if self.follower is None:
             return zero, "hover", "lost, no planner", st.frame_seq
+        if plan is not None and plan.status == "direct" and self._age(plan.frame_seq, now) <= self.cfg.plan_timeout_s:
+            box = extrapolate_box(st, self._age(st.frame_seq, now))
+            if box is not None:   # the planner saw nothing to plan around: pursue the prediction
+                self._following_plan = -1
+                return self.controller.act(box, (st.frame_width, st.frame_height), dt), "track", \
+                    f"plan {plan.plan_id}: direct pursuit", st.frame_seq
         if plan is None or plan.status != "active" or not plan.waypoints:
             why = plan.reason if plan is not None and plan.reason else "waiting for plan"
             return zero, "hover", why, st.frame_seq

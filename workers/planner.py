@@ -2,7 +2,9 @@
 
 Entered when the tracking worker reports the PLAN phase: plans a recovery path from the frame of
 that state and the Kalman-predicted box (normalised), DDIM with few steps; re-plans every
-`replan_every` lost frames (receding horizon) up to `max_plans` per loss, then publishes a
+`replan_every` lost frames (receding horizon) up to `max_plans` per loss (a plan tick whose
+straight line to the target the free-space critic predicts clear publishes status "direct"
+instead: nothing to plan around, the service pursues the predicted box), then publishes a
 "gave_up" path (the service hovers and reports why). The moment the phase leaves PLAN it
 publishes "abandoned". Planning blocks only this process; the service keeps commanding from
 the latest path or hovers.
@@ -19,7 +21,7 @@ from typing import Any, Optional
 import numpy as np
 
 from algorithms.planning.planner import DiffusionPlanner, StraightLinePlanner
-from algorithms.planning.recovery import PlanSchedule, target_ground_point
+from algorithms.planning.recovery import PlanSchedule, direct_line_clear, target_ground_point
 from protocol import FrameDecoder, Keys, MessageDecoder, PlannedPath, TrackState
 from workers.runtime import Input, Output, worker_main
 
@@ -51,8 +53,10 @@ class PlannerLogic:
     name = "planner"
     trigger = "track"
 
-    def __init__(self, planner: Any, replan_every: int = 10, max_plans: int = 5, history: int = 32) -> None:
+    def __init__(self, planner: Any, replan_every: int = 10, max_plans: int = 5, history: int = 32,
+                 direct_when_clear: bool = True) -> None:
         self.planner = planner
+        self.direct_when_clear = direct_when_clear
         self.schedule = PlanSchedule(replan_every, max_plans)
         self.frames: OrderedDict[int, np.ndarray] = OrderedDict()
         self.history = history
@@ -111,6 +115,11 @@ class PlannerLogic:
         h, w = pixels.shape[:2]
         box_norm = np.array([st.box[0] / w, st.box[1] / h, st.box[2] / w, st.box[3] / h])
         t0 = time.perf_counter()
+        if self.direct_when_clear and direct_line_clear(self.planner, pixels, box_norm):
+            self._plan_id += 1
+            return [self._msg("direct", f"line to the target predicted clear ({self.schedule.plans}/"
+                              f"{self.schedule.max_plans})", st.frame_seq, now,
+                              latency_ms=(time.perf_counter() - t0) * 1e3, look_at=target_ground_point(box_norm))]
         path = self.planner.plan(pixels, box_norm, seed=self._plan_id)
         latency = (time.perf_counter() - t0) * 1e3
         self._plan_id += 1
@@ -126,12 +135,15 @@ def _args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=1, help="torch threads for inference")
     p.add_argument("--samples", type=int, default=5, help="draws per plan, medoid kept (~35 ms for 5)")
     p.add_argument("--critic", default="", help="free-space critic checkpoint ('' = shipped; 'none' = off)")
+    p.add_argument("--no-direct", action="store_true",
+                   help="always plan (default: a plan tick whose straight line to the target the critic "
+                        "predicts clear publishes status 'direct': the service pursues the predicted box)")
 
 
 def _make(args: argparse.Namespace) -> PlannerLogic:
     planner = load_planner(args.checkpoint, args.ddim_steps, args.threads, args.samples, args.critic)
-    return PlannerLogic(planner, args.replan_every,
-                        args.max_plans).bind(Keys(args.vehicle))
+    return PlannerLogic(planner, args.replan_every, args.max_plans,
+                        direct_when_clear=not args.no_direct).bind(Keys(args.vehicle))
 
 
 def main(argv: Optional[list[str]] = None) -> int:

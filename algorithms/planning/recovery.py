@@ -62,7 +62,7 @@ class RecoveryController:
     def __init__(self, planner: Planner, dt: float = 0.1, schedule: Optional[PlanSchedule] = None,
                  follower: Optional[FollowerConfig] = None, seed: int = 0, face_target: bool = True,
                  camera: Optional[PinholeCamera] = None, track_look_at: bool = True,
-                 direct_when_clear: bool = False) -> None:
+                 direct_when_clear: bool = True) -> None:
         """``face_target``: follow each path holonomically while facing where the box puts the
         target (``PathFollower`` look-at mode; back-projected with ``camera``), else unicycle;
         ``track_look_at``: that point follows every frame's box, not only the one planned on;
@@ -98,15 +98,12 @@ class RecoveryController:
 
     def __call__(self, image_rgb: np.ndarray, box_norm: np.ndarray, dt: Optional[float] = None) -> Optional[np.ndarray]:
         decision = self.schedule.tick()
-        if decision == "plan" and self.direct_when_clear:
-            # nothing predicted between the drone and where the target should be: there is no
-            # obstacle to plan around, so hand back to the caller's direct pursuit until the
-            # next plan tick (None); a blocked line plans as usual
-            goal = self.look_at(box_norm)
-            goal = goal * max(0.0, 1.0 - self.standoff_m / max(float(np.linalg.norm(goal)), 1e-6))
-            if getattr(self.planner, "line_clear", None) is not None and self.planner.line_clear(image_rgb, goal):
-                self._active, self.direct_plans = False, self.direct_plans + 1
-                return None
+        if decision == "plan" and self.direct_when_clear and \
+                direct_line_clear(self.planner, image_rgb, box_norm, self.standoff_m, self.camera):
+            # nothing predicted between the drone and where the target should be: no obstacle to
+            # plan around, so the caller pursues directly until the next plan tick (None)
+            self._active, self.direct_plans = False, self.direct_plans + 1
+            return None
         if decision == "plan":
             self._seed += 1
             path = self.planner.plan(image_rgb, box_norm, seed=self._seed)
@@ -125,6 +122,19 @@ class RecoveryController:
 
     def look_at(self, box_norm: np.ndarray) -> np.ndarray:
         return target_ground_point(box_norm, self.camera)
+
+
+def direct_line_clear(planner: Planner, image_rgb: np.ndarray, box_norm: np.ndarray, standoff_m: float = 1.0,
+                      camera: Optional[PinholeCamera] = None) -> bool:
+    """True when the planner's free-space critic predicts the straight line from the drone to
+    ``standoff_m`` short of where the box puts the target clear: a plan tick that should pursue
+    directly rather than plan. False for a planner without a critic (``line_clear`` None)."""
+    check = getattr(planner, "line_clear", None)
+    if check is None:
+        return False
+    goal = target_ground_point(box_norm, camera)
+    goal = goal * max(0.0, 1.0 - standoff_m / max(float(np.linalg.norm(goal)), 1e-6))
+    return bool(check(image_rgb, goal))
 
 
 def target_ground_point(box_norm: np.ndarray, camera: Optional[PinholeCamera] = None,

@@ -116,6 +116,20 @@ def test_the_look_at_point_follows_the_coasting_box_of_each_track_state():
     assert m.command(0.25).action[3] > 0                                          # turn right
 
 
+def test_a_direct_plan_pursues_the_coasting_box():
+    m = _merger()
+    m.on_frame(1, 0.0)
+    m.on_track(_state(1, phase="plan", box=(150.0, 60.0, 20.0, 40.0)))   # predicted right, far
+    m.on_plan(PlannedPath(plan_id=4, status="direct", reason="line clear", frame_seq=1))
+    m.command(0.05)
+    c = m.command(0.1)
+    assert c.source == "track" and "direct pursuit" in c.reason
+    assert c.action[3] > 0 and c.action[0] > 0                            # turn right, close in
+    m.on_frame(40, 3.0)
+    m.on_track(_state(40, phase="plan", box=(150.0, 60.0, 20.0, 40.0)))
+    assert m.command(3.05).source == "hover"                              # the direct plan went stale
+
+
 def test_gave_up_plan_hovers_with_reason():
     m = _merger()
     m.on_frame(1, 0.0)

@@ -128,6 +128,23 @@ def test_planner_plans_replans_gives_up_and_abandons():
     assert back[0][1].status == "abandoned" and "re-acquired" in back[0][1].reason
 
 
+def test_planner_hands_a_clear_line_to_the_service_as_direct():
+    class ClearStraight(StraightLinePlanner):   # the critic's answer scripted: nothing in the way
+        def line_clear(self, image, goal):
+            return True
+
+    img, _ = _scene(80)
+    for direct, expected in ((True, ["direct", "direct", "gave_up"]), (False, ["active", "active", "gave_up"])):
+        p = PlannerLogic(ClearStraight(), replan_every=3, max_plans=2, direct_when_clear=direct).bind(KEYS)
+        out = []
+        for seq in range(1, 12):
+            st = TrackState(phase="plan", frame_width=W, frame_height=H, box=(80, 60, 16, 50), frame_seq=seq)
+            out += [m for _, m in p.step(st, {"frame": _frame(seq, img)}, seq / 15)]
+        assert [m.status for m in out] == expected
+        if direct:
+            assert out[0].waypoints == [] and out[0].look_at[0] > 0 and "clear" in out[0].reason
+
+
 def test_plan_schedule():
     s = PlanSchedule(replan_every=2, max_plans=2)
     assert [s.tick() for _ in range(6)] == ["plan", None, "plan", None, "give_up", None]
