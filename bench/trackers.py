@@ -3,16 +3,18 @@
     oracle           steers on ground truth (shows the metric is attainable; not a tracker)
     idle             does nothing (shows the metric is not trivial)
     fan              category-level detection + PID, Follow-Anything style (no instance identity)
-    oavat            the full pipeline: augmented prototype, gated EMA, confidence-aware Kalman,
-                     diffusion planner (with its free-space critic) when lost
+    oavat            the full pipeline: augmented prototype, gated EMA, confidence-aware Kalman
+                     (image box + world-frame coasting), diffusion planner (with its free-space
+                     critic; direct pursuit when the critic sees the line to the target clear)
     oavat-no-aug     prototype from the reference alone (no flips)
     oavat-no-ema     no online prototype enhancement
     oavat-avg-ema    running-average enhancement instead of EMA
-    oavat-no-kf      no Kalman filter
-    oavat-linear-kf  standard linear Kalman filter (constant R)
-    oavat-pid        no planner: PID only (hover and yaw toward the predicted box when lost)
+    oavat-no-kf      no Kalman filter (neither the box filter nor the world-frame one)
+    oavat-linear-kf  standard linear Kalman filters (constant R, no confidence term)
+    oavat-pid        no planner: PID only (follows the predicted box when lost)
     oavat-nobox      planner trained without the box condition (same critic)
-    oavat-no-critic  the full planner without the free-space critic (plain medoid of the draws)
+    oavat-no-critic  the full planner without the free-space critic (plain medoid of the draws,
+                     so never direct pursuit: it always plans)
 
 A configuration whose parts do not exist yet (e.g. no planner checkpoint) is refused with
 `Unavailable`, never approximated. Each tracker is a policy: `reset(world, obs, info)`, then
