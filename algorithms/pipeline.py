@@ -391,7 +391,8 @@ class TrackingStage:
 class StepResult:
     """One pipeline step. ``box``: target box [cx, cy, w, h] px when observed (TRACK),
     else None; ``predicted_box``: Kalman box (None before the first detection);
-    ``action``: (4,) per CONVENTIONS.md; ``events``: phase transitions of this step."""
+    ``action``: (4,) per CONVENTIONS.md; ``events``: phase transitions of this step.
+    In PREDICT/PLAN with world-frame coasting, ``predicted_box`` is that prediction projected."""
 
     phase: Phase
     box: np.ndarray | None

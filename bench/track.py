@@ -7,7 +7,9 @@ Every (tracker, map, episode) runs in its own process from a pool (`--jobs`), lo
 simulator step per tracker step, every step counted (re-detection and planning included), no
 wall-clock dependence, so a seed gives the same episode for every tracker. Episode i of a map
 uses seed `--seed + i`. Writes `results.md`, `results.csv`, top-down trajectory plots (target and
-drone, target-invisible steps marked) and per-episode rewards to `--out`. `--json` prints, last,
+drone, target-invisible steps marked) and per-episode rewards to `--out`; `--trace` adds one CSV
+per episode (`traces/`: phase, IoU with the ground truth, visibility, range, bearing, similarity,
+confidence and action at every step), the first thing to read when an episode fails. `--json` prints, last,
 `{"results": {TRACKER: {MAP: {"AR", "EL", "SR"}, ..., "overall": {...}}}, "steps_per_s": ...}`.
 """
 from __future__ import annotations
@@ -44,10 +46,36 @@ class EpisodeResult:
     target: list = field(default_factory=list)
     visible: list = field(default_factory=list)
     rewards: list = field(default_factory=list)
+    trace: list = field(default_factory=list)   # per-step rows (TRACE_COLUMNS) with --trace
 
 
-def run_episode(tracker: str, map_name: str, episode: int, seed: int, max_steps: int) -> EpisodeResult:
-    """One lock-step episode (blocking; ~5-20 s on one core)."""
+TRACE_COLUMNS = ("step", "phase", "iou", "visible", "visible_fraction", "rho_m", "theta_deg", "similarity",
+                 "confidence", "v_forward", "v_lateral", "v_vertical", "yaw_rate")
+
+
+def _trace_row(step: int, policy, info: dict, action: np.ndarray) -> tuple:
+    """One step of a pipeline tracker: its phase and the IoU of its (or its predicted) box with
+    the target's ground-truth amodal box (-1 without either), the target's visibility and pose
+    relative to the camera, the prototype similarity, c_t and the action."""
+    from algorithms.types import iou_matrix
+
+    res = getattr(policy, "last", None)
+    gt = info.get("amodal_box")
+    phase, iou, sim, conf = "-", -1.0, float("nan"), float("nan")
+    if res is not None:
+        phase, conf = res.phase.value, float(res.confidence)
+        sim = float("nan") if res.similarity is None else float(res.similarity)
+        box = res.box if res.box is not None else res.predicted_box
+        if box is not None and gt is not None:
+            iou = float(iou_matrix(np.asarray(box, dtype=np.float64), np.asarray(gt, dtype=np.float64))[0, 0])
+    return (step, phase, round(iou, 3), int(bool(info["visible"])), round(float(info["visible_fraction"]), 3),
+            round(float(info["rho"]), 3), round(math.degrees(float(info["theta"])), 1), round(sim, 3),
+            round(conf, 3), *[round(float(a), 3) for a in action])
+
+
+def run_episode(tracker: str, map_name: str, episode: int, seed: int, max_steps: int,
+                trace: bool = False) -> EpisodeResult:
+    """One lock-step episode (blocking; ~5-20 s on one core); ``trace`` records `TRACE_COLUMNS`."""
     from sim import TrackingWorld, WorldConfig
 
     policy = make_tracker(tracker)
@@ -58,6 +86,8 @@ def run_episode(tracker: str, map_name: str, episode: int, seed: int, max_steps:
         res = EpisodeResult(tracker, map_name, episode, seed, 0.0, 0, False, 0, 0.0)
         while True:
             action = policy.act(obs, info)
+            if trace:
+                res.trace.append(_trace_row(info["step"], policy, info, action))
             obs, reward, terminated, truncated, info = world.step(action)
             st = world.state
             res.drone.append((round(st.drone.x, 3), round(st.drone.y, 3)))
@@ -152,6 +182,15 @@ def _write_tables(table: dict, results: list[EpisodeResult], out: Path) -> None:
                         int(r.success), r.collisions, f"{r.seconds:.2f}"])
 
 
+def _write_traces(results: list[EpisodeResult], folder: Path) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    for r in results:
+        with (folder / f"{r.tracker}-{r.map_name}-{r.seed}.csv").open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(TRACE_COLUMNS)
+            w.writerows(r.trace)
+
+
 def main(argv: Optional[list[str]] = None) -> int:
     from sim.maps import MAP_NAMES
 
@@ -165,6 +204,9 @@ def main(argv: Optional[list[str]] = None) -> int:
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     p.add_argument("--out", type=Path, default=Path("runs/bench-track"))
     p.add_argument("--json", action="store_true")
+    p.add_argument("--trace", action="store_true",
+                   help="write traces/TRACKER-MAP-SEED.csv per episode: phase, IoU with the ground truth, "
+                        "visibility, range, bearing, similarity, confidence, action per step")
     p.add_argument("--list-maps", action="store_true")
     p.add_argument("--list-trackers", action="store_true")
     args = p.parse_args(argv)
@@ -190,7 +232,8 @@ def main(argv: Optional[list[str]] = None) -> int:
         except Unavailable as exc:
             print(f"oavat bench track: tracker {t!r} is not available: {exc}", file=sys.stderr)
             return 2
-    tasks = [(t, m, i, args.seed + i, args.max_steps) for t in trackers for m in maps for i in range(args.episodes)]
+    tasks = [(t, m, i, args.seed + i, args.max_steps, args.trace)
+             for t in trackers for m in maps for i in range(args.episodes)]
     print(f"running {len(tasks)} episodes ({len(trackers)} trackers x {len(maps)} maps x {args.episodes}) "
           f"on {args.jobs} processes", flush=True)
     t0 = time.perf_counter()
@@ -212,6 +255,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     _write_tables(table, results, args.out)
     plots = _plots(results, args.out)
+    if args.trace:
+        _write_traces(results, args.out / "traces")
     steps = sum(r.length for r in results)
     busy = sum(r.seconds for r in results)
     print((args.out / "results.md").read_text())

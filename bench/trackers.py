@@ -70,7 +70,8 @@ class _Fan:
         self.pipe = FanPipeline(LabelImageSegmenter())
 
     def act(self, obs, info) -> np.ndarray:
-        return self.pipe.step(obs.rgb, obs.stamp, aux=obs.labels).action
+        self.last = self.pipe.step(obs.rgb, obs.stamp, aux=obs.labels)
+        return self.last.action
 
 
 def planner_checkpoint(variant: str) -> Path:
@@ -120,7 +121,8 @@ class _OAVAT:
         self.pipe = OAVATPipeline(cfg, proto, LabelImageSegmenter(), desc, planner=self.hook)
 
     def act(self, obs, info) -> np.ndarray:
-        return self.pipe.step(obs.rgb, obs.stamp, aux=obs.labels).action
+        self.last = self.pipe.step(obs.rgb, obs.stamp, aux=obs.labels)   # the StepResult (bench --trace)
+        return self.last.action
 
 
 TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {

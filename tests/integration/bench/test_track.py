@@ -29,3 +29,17 @@ def test_unknown_tracker_is_refused_with_the_known_ones(tmp_path, capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert "unknown tracker 'nope'" in err and "oavat-pid" in err
+
+
+def test_trace_writes_one_csv_per_episode_with_the_pipeline_state(tmp_path, capsys):
+    import csv
+    from bench.track import TRACE_COLUMNS
+    rc = main(["--tracker", "oavat-pid,oracle", "--maps", "simple_room", "--episodes", "1", "--max-steps", "30",
+               "--jobs", "1", "--out", str(tmp_path), "--trace"])
+    assert rc == 0
+    rows = list(csv.DictReader((tmp_path / "traces" / "oavat-pid-simple_room-1000.csv").open()))
+    assert tuple(rows[0]) == TRACE_COLUMNS and len(rows) == 30
+    assert [int(r["step"]) for r in rows] == list(range(30))
+    assert rows[-1]["phase"] == "track" and float(rows[-1]["iou"]) > 0.3    # on the target in the open room
+    oracle = list(csv.DictReader((tmp_path / "traces" / "oracle-simple_room-1000.csv").open()))
+    assert oracle[0]["phase"] == "-" and float(oracle[0]["iou"]) == -1.0    # no pipeline: state left blank
