@@ -18,12 +18,15 @@ is a tracker on someone else (another candidate beats the tracked one's similari
 by ``switch_margin``: re-identification); no
 candidate under the box for ``max_unassociated`` detector frames caps c_t;
 c_t >= eta_c: Kalman update + gated prototype enhancement; else PREDICT.
-PREDICT/PLAN -> Kalman coasts; re-detection near the predicted box, then the
+PREDICT/PLAN -> Kalman coasts (with ``camera_hfov_deg`` set, the predicted box is the
+projection of a world-frame ground-point filter dead-reckoned from the executed commands:
+``algorithms.tracking.ground``); re-detection near the predicted box, then the
 full frame; a match re-initialises tracker and Kalman (reset on re-acquisition).
 See algorithms/README.md for where and why this goes beyond the paper.
 Actions: TRACK and PREDICT follow the (filtered / predicted) box with the PID;
 PLAN calls ``planner(image, normalized predicted box)``; without a planner, or
-when it returns None, the drone flies a bounded distance toward where the predicted
+when it returns None, the drone keeps following the world-frame prediction
+(``lost_pursuit``) or, without one, flies a bounded distance toward where the predicted
 box puts the target (``lost_approach_speed``), then hovers and yaws toward it.
 """
 

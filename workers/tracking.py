@@ -143,7 +143,8 @@ def _args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--descriptor", default="hsv", choices=["hsv", "dinov3"])
     p.add_argument("--descriptor-weights", default="")
     p.add_argument("--camera-hfov-deg", type=float, default=70.2,
-                   help="horizontal FOV for ego-rotation compensation (Tello 70.2; 0 = off)")
+                   help="horizontal FOV for the ego-motion compensation and the world-frame coasting "
+                        "(Tello 70.2; 0 = both off)")
 
 
 def _make(args: argparse.Namespace) -> TrackingLogic:
