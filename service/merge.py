@@ -150,7 +150,9 @@ class CommandMerger:
         zero, plan = np.zeros(4), self.plan
         if self.follower is None:
             return zero, "hover", "lost, no planner", st.frame_seq
-        if plan is not None and plan.status == "direct" and self._age(plan.frame_seq, now) <= self.cfg.plan_timeout_s:
+        if plan is not None and plan.status == "direct":
+            if self._age(plan.frame_seq, now) > self.cfg.plan_timeout_s:
+                return zero, "hover", "plan stale", st.frame_seq
             box = extrapolate_box(st, self._age(st.frame_seq, now))
             if box is not None:   # the planner saw nothing to plan around: pursue the prediction
                 self._following_plan = -1

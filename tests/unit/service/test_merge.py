@@ -127,7 +127,8 @@ def test_a_direct_plan_pursues_the_coasting_box():
     assert c.action[3] > 0 and c.action[0] > 0                            # turn right, close in
     m.on_frame(40, 3.0)
     m.on_track(_state(40, phase="plan", box=(150.0, 60.0, 20.0, 40.0)))
-    assert m.command(3.05).source == "hover"                              # the direct plan went stale
+    c = m.command(3.05)
+    assert c.source == "hover" and c.reason == "plan stale"               # the direct plan went stale
 
 
 def test_gave_up_plan_hovers_with_reason():
