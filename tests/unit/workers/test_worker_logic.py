@@ -86,6 +86,29 @@ def test_tracking_runs_the_pipeline_on_the_detection_workers_candidates():
     assert st.kalman[4] > 0, "moving right: positive x velocity"
 
 
+def test_tracking_publishes_the_world_frame_prediction_while_the_target_is_hidden():
+    from protocol import VelocityCommand
+    d = DetectionLogic("sim", "hsv").bind(KEYS)
+    _, _, outs = d.on_query("target", _cutout(), 0.0)
+    from algorithms.pipeline import PipelineConfig
+    t = TrackingLogic(PipelineConfig(camera_hfov_deg=70.2)).bind(KEYS)   # the worker CLI's default
+    t.on_event("prototype", outs[0][1], 0.0)
+    for seq in range(1, 13):            # the red person walks right, seen by a hovering drone
+        img, labels = _scene(70 + 3 * seq)
+        t.step(_frame(seq, img), {"detections": _detections(d, seq, img, labels)}, seq / 15)
+    assert t.pipeline.ground is not None and t.pipeline.ground.initialized
+    blank = np.full((H, W, 3), (90, 110, 90), np.uint8)
+    turn = VelocityCommand(v_forward=0.0, v_lateral=0.0, v_vertical=0.0, yaw_rate=0.8, source="track")
+    boxes = []
+    for seq in range(13, 25):           # gone (nobody segmented) while the drone turns right
+        (_, st), = t.step(_frame(seq, blank), {"command": turn}, seq / 15)
+        boxes.append(st.box)
+    assert st.phase in ("predict", "plan")
+    assert st.kalman is not None and st.kalman[4:] == (0.0, 0.0, 0.0, 0.0)  # no image velocity to extrapolate
+    assert np.allclose(st.box, t.pipeline.amodal(t.pipeline.ground.box(t.pipeline.odometry, t.pipeline.aspect)))
+    assert boxes[-1][0] < boxes[0][0] - 20   # the drone turned right: the hidden target drifts left in the image
+
+
 def test_detections_with_features_of_another_size_are_refused():
     d = DetectionLogic("sim", "hsv").bind(KEYS)
     _, _, outs = d.on_query("target", _cutout(), 0.0)
