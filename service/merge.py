@@ -24,6 +24,7 @@ from typing import Optional, Protocol
 import numpy as np
 
 from algorithms.planning.recovery import target_ground_point
+from algorithms.types import normalize_box
 from protocol import PlannedPath, TrackState
 from service.config import MergeConfig
 
@@ -170,8 +171,7 @@ class CommandMerger:
         # a coasting (world-frame) prediction walks on between plans: keep facing where it is now
         look = None
         if plan.look_at is not None and st.box is not None and st.box[3] > 0:
-            look = target_ground_point(np.asarray(st.box, dtype=np.float64)
-                                       / [st.frame_width, st.frame_height, st.frame_width, st.frame_height])
+            look = target_ground_point(normalize_box(st.box, st.frame_width, st.frame_height))
         action = self.follower.step(max(dt, 1e-3), look_at=look)   # once done: hover, turning to look_at
         if self.follower.done:
             if plan.look_at is None:

@@ -57,14 +57,18 @@ class Planner(Protocol):
     def plan(self, image_rgb: np.ndarray, box_norm: np.ndarray | None, seed: int | None = None) -> Path: ...
 
 
-def _check_image(image_rgb: np.ndarray, width: int, height: int) -> np.ndarray:
+def _image_tensor(image_rgb: np.ndarray, width: int, height: int, device: str = "cpu"):
+    """(H, W, 3) uint8 RGB -> (1, height, width, 3) uint8 tensor (resized if needed)."""
+    import torch
+
     img = np.asarray(image_rgb)
     if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
         raise ValueError(f"image_rgb must be (H, W, 3) uint8 RGB, got {img.dtype} {img.shape}")
     if img.shape[:2] != (height, width):
         import cv2  # only when a resize is needed
         img = cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA)
-    return img
+    img = np.ascontiguousarray(img) if img.flags.writeable else img.copy()  # wire frames are read-only
+    return torch.from_numpy(img)[None].to(device)
 
 
 def _check_box(box_norm: np.ndarray | None) -> np.ndarray:
@@ -143,11 +147,9 @@ class DiffusionPlanner:
 
         t0 = time.perf_counter()
         cfg = self.model.config
-        img = _check_image(image_rgb, cfg.image_width, cfg.image_height)
+        img_t = _image_tensor(image_rgb, cfg.image_width, cfg.image_height, self.device)
         box = _check_box(box_norm) if self.uses_box else None
         gen = torch.Generator(device="cpu").manual_seed(int(seed) if seed is not None else int(self._rng.integers(2 ** 62)))
-        img = np.ascontiguousarray(img) if img.flags.writeable else img.copy()  # wire frames are read-only
-        img_t = torch.from_numpy(img)[None].to(self.device)
         box_t = None if box is None else torch.from_numpy(box.astype(np.float32))[None].to(self.device)
         wp = self.sample_paths(img_t, box_t, gen)[0]
         return Path(wp, source="diffusion" if self.uses_box else "diffusion-nobox",
@@ -159,12 +161,9 @@ class DiffusionPlanner:
         Blocking, one CNN forward pass (~5 ms on this CPU)."""
         if self.critic is None:
             return None
-        import torch
-
         c = self.critic.config
-        img = _check_image(image_rgb, c.image_width, c.image_height)
-        img = np.ascontiguousarray(img) if img.flags.writeable else img.copy()
-        return self.critic.line_clear(self.critic.occupancy(torch.from_numpy(img)[None])[0], goal_body)
+        return self.critic.line_clear(self.critic.occupancy(_image_tensor(image_rgb, c.image_width, c.image_height))[0],
+                                      goal_body)
 
     def sample_paths(self, images, boxes, generator) -> np.ndarray:
         """Batched plans: images (B, H, W, 3) uint8 tensor, boxes (B, 4) tensor or None ->

@@ -86,6 +86,7 @@ class GroundConfig:
     init_vel_std: float = 1.0
     velocity_tau_s: float = 3.0       # coasting: the velocity decays with this time constant
     reinit_distance_m: float = 1.5    # a re-acquisition this far from the prediction restarts the filter
+    max_bearing_deg: float = 60.0     # box(): a point beside / behind the drone is drawn at this bearing
     lam: float = 15.0
     gamma: float = 0.4
 
@@ -93,10 +94,12 @@ class GroundConfig:
         if self.mode not in GROUND_MODES:
             raise ValueError(f"GroundConfig.mode must be one of {GROUND_MODES}, got {self.mode!r}")
         for name in ("person_height_m", "noise_floor_m", "accel_std", "init_vel_std", "velocity_tau_s",
-                     "reinit_distance_m"):
+                     "reinit_distance_m", "max_bearing_deg"):
             v = getattr(self, name)
             if not v > 0:
                 raise ValueError(f"GroundConfig.{name} must be > 0, got {v!r}")
+        if not self.max_bearing_deg < 90.0:
+            raise ValueError(f"GroundConfig.max_bearing_deg must be < 90, got {self.max_bearing_deg!r}")
         if not (self.range_noise_frac >= 0 and self.conf_gain >= 0):
             raise ValueError("GroundConfig.range_noise_frac and conf_gain must be >= 0")
 
@@ -121,8 +124,6 @@ class GroundTracker:
         self.camera = camera
         self.config = config or GroundConfig()
         self._kf: KalmanFilter | None = None
-
-    max_bearing_deg = 60.0
 
     @property
     def initialized(self) -> bool:
@@ -187,13 +188,13 @@ class GroundTracker:
     def box(self, odom: Odometry, aspect: float) -> np.ndarray | None:
         """The predicted person as a box [cx, cy, w, h] px in the current image (w = aspect * h),
         or None if not started. A point beside or behind the drone is moved to a bearing of at
-        most ``max_bearing_deg`` (same range, min 0.5 m), so its box lies off the image on that
+        most ``config.max_bearing_deg`` (same range, min 0.5 m), so its box lies off the image on that
         side: the follow controller then turns toward it at full rate."""
         if self._kf is None:
             return None
         p = odom.to_body(self._kf.x[:2, 0])
         bearing = math.atan2(p[1], p[0])
-        limit = math.radians(self.max_bearing_deg)
+        limit = math.radians(self.config.max_bearing_deg)
         if abs(bearing) > limit or p[0] < 0.5:
             r, b = max(float(np.hypot(*p)), 0.5), float(np.clip(bearing, -limit, limit))
             p = np.array([r * math.cos(b), r * math.sin(b)])
