@@ -92,6 +92,8 @@ class PipelineConfig:
     redetect_max_scale: float = 2.0    # PREDICT re-detection and snap: candidate height within this factor
     #                                    of the predicted / tracked box height (inf = off)
     measure_with_segment: bool = False # TRACK: the associated, unoccluded instance box is the measurement
+    size_from_instance: bool = True    # TRACK: ... only its size (the correlation filter's scale lags;
+    #                                    measure_with_segment takes precedence)
     camera_hfov_deg: float = 0.0       # horizontal FOV of the camera the commands turn, for ego-rotation
     #                                    compensation of the Kalman box (Tello: 82.6 deg diagonal at 4:3 ->
     #                                    70.2 deg); 0 = off (open-loop replays: the frames ignore our yaw)
@@ -116,6 +118,7 @@ class PipelineConfig:
     # box (which cannot see the drone's own translation). Needs camera_hfov_deg > 0; off with
     # kalman.mode "none"; its measurement noise is confidence-aware only in "confidence" mode.
     ground_coast: bool = True
+    ground_from_instance: bool = True  # ... measured from the associated instance box when there is one
     ground: GroundConfig = field(default_factory=GroundConfig)
     ema: EMAConfig = field(default_factory=EMAConfig)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
@@ -573,12 +576,15 @@ class OAVATPipeline:
                 ious = iou_matrix(z, det.boxes)[0] if len(det) else np.zeros(0)
                 j = int(np.argmax(ious)) if ious.size and ious.max() >= cfg.overlap_iou else None
                 self._unassociated = 0 if j is not None else self._unassociated + 1
-                if j is not None and cfg.measure_with_segment and not snapped:
+                if j is not None and not snapped and (cfg.measure_with_segment or cfg.size_from_instance):
                     others = np.delete(det.boxes, j, axis=0)
                     if not len(others) or _max_overlap_either(det.boxes[j], others) <= cfg.ema.max_overlap:
                         # the instance mask localises the target better than the filter, whose
-                        # scale lags when the distance changes; keep the filter, move its box
-                        z = det.candidates[j].box.copy()
+                        # scale lags when the distance changes (a walker coming at the drone kept
+                        # a box of constant height, read as "not nearer", and the drone ran into
+                        # it); keep the filter, move its box -- all of it, or only its size
+                        inst = det.candidates[j].box
+                        z = inst.copy() if cfg.measure_with_segment else np.concatenate([z[:2], inst[2:]])
                         self.tracking.tracker.relocate(z)
                 if self._unassociated >= cfg.max_unassociated:
                     # the segmenter has not seen an instance under the tracker box for a while:
@@ -588,7 +594,10 @@ class OAVATPipeline:
             if confident:
                 self.tracking.correct(z, conf)
                 if ground is not None:
-                    ground.update(self.amodal(z), conf, self.odometry)
+                    # the segmented instance under the tracker box localises the target better
+                    # than the correlation filter's box (simulator: range error rms 0.28 vs 0.44 m)
+                    zg = det.boxes[j] if (j is not None and cfg.ground_from_instance) else z
+                    ground.update(self.amodal(zg), conf, self.odometry)
                 if j is not None:   # gated: enhance only from a segmented instance, never a raw box
                     ema = self.detection.enhance(det.features[j], det, z, j)
                     self._learn_aspect(det, j, (image_rgb.shape[1], image_rgb.shape[0]))

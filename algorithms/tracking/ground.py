@@ -13,10 +13,13 @@ module filters *where on the ground* the target is:
 - :class:`GroundTracker` back-projects each confident (amodal) tracker box to a ground point
   (``PinholeCamera.box_to_ground_point``: range from the box height), moves it into the
   odometry frame and runs a constant-velocity Kalman filter (filterpy) on state
-  ``[X, Y, VX, VY]`` (m, m/s). Its measurement noise grows with range (range from a box height
-  is good to ~``range_noise_frac``) and, in ``confidence`` mode, with the paper's
-  sigma^2(c_t) (Eq. 8): ``R = (noise_floor_m + range_noise_frac * range)^2 (1 + conf_gain *
-  sigma^2(c)) I``; ``linear`` mode drops the confidence term (the linear-KF ablation).
+  ``[X, Y, VX, VY]`` (m, m/s). Its measurement noise is split along and across the line of
+  sight, both growing with range: a range from a box height is good to ~``range_noise_frac``, a
+  bearing from the box column far better (``lateral_noise_frac``), so a target crossing the view
+  gets its velocity within a few frames. In ``confidence`` mode both grow with the paper's
+  sigma^2(c_t) (Eq. 8): ``R = Rot diag(s_along^2, s_across^2) Rot^T (1 + conf_gain sigma^2(c))``
+  with ``s_along = noise_floor_m + range_noise_frac * range``, ``s_across = noise_floor_m / 2 +
+  lateral_noise_frac * range``; ``linear`` mode drops the confidence term (the linear-KF ablation).
   While coasting the velocity decays with ``velocity_tau_s`` (people stop and turn), and
   :meth:`GroundTracker.box` projects the prediction back into the image: the predicted box the
   controller follows, re-detection searches around, and the planner is conditioned on.
@@ -80,9 +83,14 @@ class GroundConfig:
     mode: str = "confidence"
     person_height_m: float = 1.71     # nominal height behind the box-height range estimate
     noise_floor_m: float = 0.1
-    range_noise_frac: float = 0.1
+    range_noise_frac: float = 0.2
+    # across the line of sight the bearing (box column) is far more precise than the range
+    # (box height): measured in the simulator (segmented instance boxes, closed loop, mean range
+    # 2.7 m), body-frame error rms 0.28 m along vs 0.04 m across. None = isotropic (range noise
+    # both ways, the previous behaviour).
+    lateral_noise_frac: float | None = 0.02
     conf_gain: float = 10.0           # R multiplier per unit sigma^2(c) (confidence mode)
-    accel_std: float = 1.0            # white-noise acceleration, m/s^2
+    accel_std: float = 2.0            # white-noise acceleration, m/s^2 (walkers turn at obstacles)
     init_vel_std: float = 1.0
     velocity_tau_s: float = 3.0       # coasting: the velocity decays with this time constant
     reinit_distance_m: float = 1.5    # a re-acquisition this far from the prediction restarts the filter
@@ -102,6 +110,8 @@ class GroundConfig:
             raise ValueError(f"GroundConfig.max_bearing_deg must be < 90, got {self.max_bearing_deg!r}")
         if not (self.range_noise_frac >= 0 and self.conf_gain >= 0):
             raise ValueError("GroundConfig.range_noise_frac and conf_gain must be >= 0")
+        if self.lateral_noise_frac is not None and not self.lateral_noise_frac >= 0:
+            raise ValueError(f"GroundConfig.lateral_noise_frac must be >= 0 or None, got {self.lateral_noise_frac!r}")
 
 
 def camera_from_hfov(width: int, height: int, hfov_deg: float, height_m: float = 1.6,
@@ -147,24 +157,32 @@ class GroundTracker:
         p = self.camera.box_to_ground_point(self.camera.normalize_box(box_px), self.config.person_height_m)
         return odom.to_world(p)
 
-    def _noise(self, range_m: float, confidence: float) -> np.ndarray:
+    def _noise(self, line_of_sight: np.ndarray, confidence: float) -> np.ndarray:
+        """(2, 2) measurement covariance for a point ``line_of_sight`` (2,) m from the drone."""
         cfg = self.config
+        range_m = float(np.hypot(*line_of_sight))
         std = cfg.noise_floor_m + cfg.range_noise_frac * range_m
         k = 1.0 + (cfg.conf_gain * sigma2(confidence, cfg.lam, cfg.gamma) if cfg.mode == "confidence" else 0.0)
-        return np.eye(2) * std ** 2 * k
+        if cfg.lateral_noise_frac is None or range_m < 1e-6:
+            return np.eye(2) * std ** 2 * k
+        lat = cfg.noise_floor_m * 0.5 + cfg.lateral_noise_frac * range_m
+        u = np.asarray(line_of_sight, dtype=np.float64) / range_m
+        rot = np.array([[u[0], -u[1]], [u[1], u[0]]])   # columns: along, across the line of sight
+        return rot @ np.diag([std ** 2, lat ** 2]) @ rot.T * k
 
     def _start(self, z: np.ndarray, r: np.ndarray) -> None:
         kf = KalmanFilter(dim_x=4, dim_z=2)
         kf.x = np.array([[z[0]], [z[1]], [0.0], [0.0]])
         kf.H = np.hstack([np.eye(2), np.zeros((2, 2))])
-        kf.P = np.diag([r[0, 0], r[1, 1], self.config.init_vel_std ** 2, self.config.init_vel_std ** 2])
+        kf.P = np.diag([1.0, 1.0, self.config.init_vel_std ** 2, self.config.init_vel_std ** 2])
+        kf.P[:2, :2] = r
         self._kf = kf
 
     def update(self, box_px: np.ndarray, confidence: float, odom: Odometry) -> np.ndarray:
         """Fuse one box; returns the measured ground point (2,). A measurement further than
         ``reinit_distance_m`` from the prediction (a re-acquisition elsewhere) restarts the filter."""
         z = self.measure(box_px, odom)
-        r = self._noise(float(np.hypot(*(z - [odom.x, odom.y]))), confidence)
+        r = self._noise(z - np.array([odom.x, odom.y]), confidence)
         if self._kf is None or np.hypot(*(z - self._kf.x[:2, 0])) > self.config.reinit_distance_m:
             self._start(z, r)
         else:

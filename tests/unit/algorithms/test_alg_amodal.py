@@ -1,5 +1,6 @@
 """Amodal box size (a narrowing / shortening box is restored from the learnt aspect) and the
 per-descriptor similarity calibration."""
+import cv2
 import numpy as np
 
 from algo_synth import make_sequence
@@ -54,3 +55,38 @@ def test_similarity_thresholds_follow_the_descriptor():
     assert hsv.ema.beta == base.ema.beta and hsv.kalman == base.kalman
     assert calibrated_config(base, HSVStripeDescriptor(HSVStripeConfig(soft=False)).name) == base
     assert calibrated_config(base, "dinov3_d1024_l24_384_masked_mean") == base
+
+
+def _approaching_sequence(n: int = 30):
+    """The make_sequence target walking at the camera: its sprite grows from 24x64 to 48x128 px
+    in place (the correlation filter's scale search follows a few per cent a frame at most)."""
+    from algo_synth import background, person
+    w, h = 320, 240
+    bg = background(w, h, 3)
+    sprite, mask = person(24, 64, (200, 40, 40), (40, 50, 160), 1)
+    frames, labels, heights = [], [], []
+    for i in range(n):
+        s = 1.0 + i / (n - 1)
+        tw, th = int(round(24 * s)), int(round(64 * s))
+        im = cv2.resize(sprite, (tw, th), interpolation=cv2.INTER_NEAREST)
+        mk = cv2.resize(mask.astype(np.uint8), (tw, th), interpolation=cv2.INTER_NEAREST).astype(bool)
+        frame, lab = bg.copy(), np.zeros((h, w), np.uint8)
+        x0, y0 = 160 - tw // 2, 230 - th                          # feet stay on the same row
+        frame[y0:y0 + th, x0:x0 + tw][mk] = im[mk]
+        lab[y0:y0 + th, x0:x0 + tw][mk] = 1
+        frames.append(frame), labels.append(lab), heights.append(float(mk.any(axis=1).sum()))
+    return frames, labels, heights
+
+
+def test_the_tracked_box_takes_its_size_from_the_segmented_instance():
+    frames, labels, heights = _approaching_sequence()
+    seq = make_sequence(5)
+    proto = build_prototype(seq.reference, SEG, DESC, aux=seq.reference_labels)
+    errors = {}
+    for on in (True, False):
+        p = OAVATPipeline(calibrated_config(PipelineConfig(size_from_instance=on), DESC.name), proto, SEG, DESC)
+        for k, (f, lab) in enumerate(zip(frames, labels)):
+            res = p.step(f, 0.1 * k, aux=lab)
+        assert res.box is not None
+        errors[on] = abs(res.box[3] - heights[-1])
+    assert errors[True] < 5.0 < errors[False]   # without it the box lags the approach by tens of px

@@ -80,7 +80,8 @@ def test_low_confidence_gives_a_smaller_gain_and_a_far_jump_restarts():
     cfg = GroundConfig()
     assert sigma2(0.5) > sigma2(1.0)
     linear = GroundTracker(cam, GroundConfig(mode="linear"))
-    assert linear._noise(3.0, 0.5) == pytest.approx(linear._noise(3.0, 1.0))
+    los = np.array([3.0, 0.0])
+    assert linear._noise(los, 0.5) == pytest.approx(linear._noise(los, 1.0))
     # a re-acquisition metres away restarts the filter at the measurement, velocity zero
     g = GroundTracker(cam)
     odom = Odometry()
@@ -90,7 +91,31 @@ def test_low_confidence_gives_a_smaller_gain_and_a_far_jump_restarts():
     assert cfg.reinit_distance_m < float(np.hypot(*z))
 
 
+def test_measurement_noise_is_tight_across_the_line_of_sight_only():
+    cfg = GroundConfig()
+    g = GroundTracker(camera_from_hfov(160, 120, 70.2), cfg)
+    los = np.array([3.0, 3.0])                      # 4.24 m away, 45 deg to the left
+    r = g._noise(los, 1.0)
+    along, across = los / np.hypot(*los), np.array([-1.0, 1.0]) / np.sqrt(2)
+    rng = float(np.hypot(*los))
+    k = 1.0 + cfg.conf_gain * sigma2(1.0)
+    assert along @ r @ along == pytest.approx((cfg.noise_floor_m + cfg.range_noise_frac * rng) ** 2 * k)
+    assert across @ r @ across == pytest.approx((cfg.noise_floor_m / 2 + cfg.lateral_noise_frac * rng) ** 2 * k)
+    assert along @ r @ across == pytest.approx(0.0, abs=1e-12)
+    iso = GroundTracker(g.camera, GroundConfig(lateral_noise_frac=None))._noise(los, 1.0)
+    assert iso == pytest.approx(np.eye(2) * iso[0, 0])
+    # a target crossing the view at 3 m at 1.5 m/s: its speed is picked up within a second
+    # (isotropic noise: 1.0 m/s after the same ten frames)
+    odom = Odometry()
+    for k in range(10):
+        g.predict(0.1)
+        g.update(np.array([80.0 - 5.7 * k, 60.0, 20.0, 65.0]), 1.0, odom)
+    assert g.velocity[1] > 1.3 and abs(g.velocity[0]) < 0.2
+
+
 def test_config_errors_are_clear():
+    with pytest.raises(ValueError, match="lateral_noise_frac"):
+        GroundConfig(lateral_noise_frac=-0.1)
     with pytest.raises(ValueError, match="mode"):
         GroundConfig(mode="none")
     with pytest.raises(ValueError, match="velocity_tau_s"):
