@@ -15,7 +15,8 @@ Per step (one frame, blocking, CPU): DETECT -> full-frame matching; a match
 TRACK -> tracker update, c_t; a drifted tracker (its box on no candidate while
 the prototype clearly matches an overlapping one) is re-initialised there, and so
 is a tracker on someone else (another candidate beats the tracked one's similarity
-by ``switch_margin``: re-identification); no
+by ``switch_margin``: re-identification); a box on a segmented instance that
+overlaps nobody takes that instance's size (``size_from_instance``); no
 candidate under the box for ``max_unassociated`` detector frames caps c_t;
 c_t >= eta_c: Kalman update + gated prototype enhancement; else PREDICT.
 PREDICT/PLAN -> Kalman coasts (with ``camera_hfov_deg`` set, the predicted box is the

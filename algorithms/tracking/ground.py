@@ -174,8 +174,9 @@ class GroundTracker:
         kf = KalmanFilter(dim_x=4, dim_z=2)
         kf.x = np.array([[z[0]], [z[1]], [0.0], [0.0]])
         kf.H = np.hstack([np.eye(2), np.zeros((2, 2))])
-        kf.P = np.diag([1.0, 1.0, self.config.init_vel_std ** 2, self.config.init_vel_std ** 2])
-        kf.P[:2, :2] = r
+        kf.P = np.zeros((4, 4))
+        kf.P[:2, :2] = r                                   # position: as uncertain as the measurement
+        kf.P[2, 2] = kf.P[3, 3] = self.config.init_vel_std ** 2
         self._kf = kf
 
     def update(self, box_px: np.ndarray, confidence: float, odom: Odometry) -> np.ndarray:
