@@ -91,6 +91,7 @@ class PipelineConfig:
     max_unassociated: int = 5     # detector frames in a row with no candidate under the tracker box -> lost
     redetect_min_margin: float = 0.0   # full-frame (re-)detection: best must beat the runner-up by this (0 = paper)
     redetect_max_scale: float = 2.0    # PREDICT re-detection and snap: candidate height within this factor
+    reach_speed_mps: float = 2.0       # PREDICT/PLAN re-detection: within this speed x time lost of the last sighting (inf = off)
     #                                    of the predicted / tracked box height (inf = off)
     measure_with_segment: bool = False # TRACK: the associated, unoccluded instance box is the measurement
     size_from_instance: bool = True    # TRACK: ... only its size (the correlation filter's scale lags;
@@ -107,6 +108,10 @@ class PipelineConfig:
     # aspect falls outside [1 / amodal_tolerance, amodal_tolerance] x that is widened (or made
     # taller) back to it before the controller, the planner and the size gates see it.
     amodal_size: bool = True
+    # PREDICT/PLAN re-detection: a masked candidate too wide for its height (legs hidden by a car)
+    # is also described on its box extended downward to the learnt aspect, so that the
+    # descriptor's stripes / pooling see the visible part where it belongs
+    amodal_features: bool = True
     amodal_tolerance: float = 1.35
     amodal_aspect_init: float = 0.35   # w / h of a standing person, until one is measured
     amodal_aspect_rate: float = 0.1    # EMA rate of the aspect estimate per clean measurement
@@ -158,6 +163,8 @@ class PipelineConfig:
             raise ValueError(f"PipelineConfig.switch_margin must be > 0, got {self.switch_margin}")
         if not self.redetect_max_scale >= 1.0:
             raise ValueError(f"PipelineConfig.redetect_max_scale must be >= 1, got {self.redetect_max_scale}")
+        if not self.reach_speed_mps > 0:
+            raise ValueError(f"PipelineConfig.reach_speed_mps must be > 0 (inf = off), got {self.reach_speed_mps!r}")
         if not 0.0 < self.overlap_iou <= 1.0:
             raise ValueError(f"PipelineConfig.overlap_iou must be in (0, 1], got {self.overlap_iou}")
         if self.kalman.eta_c != self.eta_c:
@@ -295,12 +302,13 @@ class DetectionStage:
         return self.updater.propose(feature, distractor, overlap)
 
 
-def _scale_ok(box: np.ndarray, ref: np.ndarray, max_scale: float) -> bool:
-    """Height of ``box`` within a factor ``max_scale`` of ``ref``'s (inf: always)."""
+def _scale_ok(box: np.ndarray, ref: np.ndarray, max_scale: float, larger_ok: bool = False) -> bool:
+    """Height of ``box`` within a factor ``max_scale`` of ``ref``'s (inf: always); ``larger_ok``:
+    only the lower bound (a larger box is judged elsewhere, e.g. by the reach gate)."""
     if not math.isfinite(max_scale):
         return True
     r = float(box[3]) / max(float(ref[3]), 1e-6)
-    return 1.0 / max_scale <= r <= max_scale
+    return 1.0 / max_scale <= r and (larger_ok or r <= max_scale)
 
 
 def _max_overlap_either(box: np.ndarray, others: np.ndarray) -> float:
@@ -458,6 +466,29 @@ class OAVATPipeline:
             b[3] = b[2] / a
         return b
 
+    def _amodal_features(self, image: np.ndarray, det: Detections) -> Detections:
+        """``det`` with the features of height-truncated, masked candidates replaced by those of
+        their box extended downward to the learnt aspect (same mask: only visible pixels are
+        pooled) when that matches the prototype better. Blocking: one describe per such candidate."""
+        feats = det.features
+        h_img = image.shape[0]
+        for j, c in enumerate(det.candidates):
+            b = c.box
+            if c.mask is None or not b[2] > self.aspect * b[3] * self.config.amodal_tolerance:
+                continue
+            top, h_full = b[1] - b[3] / 2, b[2] / self.aspect
+            if top + h_full > h_img:    # the extension would leave the image: stripes would not align
+                continue
+            ext = Candidate(np.array([b[0], top + h_full / 2, b[2], h_full]), c.mask)
+            try:
+                f = self.detection.descriptor.describe(image, [ext])[0]
+            except ValueError:
+                continue
+            if self.detection.similarity(f) > self.detection.similarity(feats[j]):
+                feats = feats.copy() if feats is det.features else feats
+                feats[j] = f
+        return det if feats is det.features else Detections(det.candidates, feats)
+
     def _learn_aspect(self, det: Detections, j: int, image_size: tuple[int, int]) -> None:
         """Update the aspect from instance j when it is clean: not cut by the border of the
         (W, H) image and not overlapping another instance (then its box is the whole person)."""
@@ -514,6 +545,9 @@ class OAVATPipeline:
                 raise ValueError(f"executed_action must be 4 finite values, got {executed_action!r}")
             self._last_action = a.copy()
         ground = self._ground_for(image_rgb)
+        # with the world-frame reach gate on, a candidate larger than expected (the target come
+        # nearer, or a nearer person) is judged by where it stands, not refused for its size
+        larger_ok = ground is not None and math.isfinite(cfg.reach_speed_mps)
         if ground is not None:
             self.odometry.advance(self._last_action, dt)
             ground.predict(dt, coasting=phase != Phase.TRACK)
@@ -523,6 +557,11 @@ class OAVATPipeline:
         elif phase != Phase.TRACK or (self._n % cfg.detect_every == 0):
             det = self.detection.detect(image_rgb, aux)
         self._frame_det, self._frame_sim = det, None
+        if cfg.amodal_features and phase == Phase.TRACK and det is not None and len(det):
+            # the tracker's appearance term judges a target half hidden by a car on its visible
+            # part too (else a re-acquisition from the amodal feature drops back to PREDICT);
+            # the prototype enhancement keeps the segment's own feature
+            self._frame_det = self._amodal_features(image_rgb, det)
         if cfg.camera_hfov_deg > 0 and dt > 0 and self._last_action[3] != 0.0 and self.tracking.kalman.initialized:
             # the drone turned by yaw_rate * dt since the last frame (our own command): everything,
             # the target included, moved the other way in the image; the Kalman filter models the
@@ -541,7 +580,7 @@ class OAVATPipeline:
                 # nearby, the correlation filter drifted -> re-initialise it there
                 res = self.detection.match(det, near=z, radius=cfg.redetect_radius, local_only=True)
                 ok = res.index is not None and iou_matrix(z, det.boxes[res.index])[0, 0] >= cfg.snap_min_iou \
-                    and _scale_ok(det.boxes[res.index], z, cfg.redetect_max_scale)
+                    and _scale_ok(det.boxes[res.index], z, cfg.redetect_max_scale, larger_ok)
                 if ok:  # clear winner over *every* other candidate of the frame, not just the local ones
                     others = np.delete(res.scores, res.index)
                     ok = others.size == 0 or res.scores[res.index] - others.max() >= cfg.ema.min_margin
@@ -564,9 +603,14 @@ class OAVATPipeline:
                 # compared with the associated instance, else with the raw tracker box (see
                 # switch_requires_instance), and only to a candidate of plausible size
                 s_tracked = float(s_all[jt]) if jt is not None else (sim if sim is not None else 0.0)
+                # with no instance under the tracker box the target has just gone (behind something):
+                # the candidate must be where it could have walked since its last sighting
+                reach_ok = jt is not None or ground is None or not ground.initialized \
+                    or not math.isfinite(cfg.reach_speed_mps) \
+                    or ground.reachable(self.amodal(det.boxes[k]), self.odometry, cfg.reach_speed_mps)
                 if (jt is not None or not cfg.switch_requires_instance) and k != jt and s_all[k] > cfg.eta_s \
                         and s_all[k] - s_tracked >= cfg.switch_margin \
-                        and _scale_ok(det.boxes[k], z, cfg.redetect_max_scale):
+                        and _scale_ok(det.boxes[k], z, cfg.redetect_max_scale, larger_ok) and reach_ok:
                     z = det.candidates[k].box.copy()
                     sim = float(s_all[k])
                     self.tracking.acquire(image_rgb, z)
@@ -617,13 +661,23 @@ class OAVATPipeline:
                 predicted = ground.box(self.odometry, self.aspect)
             res = None
             if det is not None and len(det):
+                if cfg.amodal_features and phase != Phase.DETECT:
+                    det = self._amodal_features(image_rgb, det)
                 allowed = None
                 if predicted is not None and phase == Phase.PREDICT and math.isfinite(cfg.redetect_max_scale):
                     # shortly after a loss the target cannot have changed size much: a fragment
                     # (a head above a car, an arm past a wall) or a person much nearer / farther
                     # is not it, and following its small box would make the drone charge
                     ref = self.amodal(predicted)
-                    allowed = np.array([_scale_ok(b, ref, cfg.redetect_max_scale) for b in det.boxes])
+                    allowed = np.array([_scale_ok(self.amodal(b) if cfg.amodal_features else b, ref,
+                                                  cfg.redetect_max_scale, larger_ok) for b in det.boxes])
+                if ground is not None and ground.initialized and phase != Phase.DETECT \
+                        and math.isfinite(cfg.reach_speed_mps):
+                    # nobody walks faster than reach_speed_mps: a look-alike farther from where the
+                    # target was last seen than it could have walked since is not the target
+                    reach = np.array([ground.reachable(self.amodal(b), self.odometry, cfg.reach_speed_mps)
+                                      for b in det.boxes])
+                    allowed = reach if allowed is None else allowed & reach
                 if predicted is not None:   # near the Kalman prediction first ...
                     res = self.detection.match(det, near=predicted, radius=cfg.redetect_radius, local_only=True,
                                                allowed=allowed)

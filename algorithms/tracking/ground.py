@@ -134,6 +134,8 @@ class GroundTracker:
         self.camera = camera
         self.config = config or GroundConfig()
         self._kf: KalmanFilter | None = None
+        self._seen: np.ndarray | None = None   # last measured ground point (odometry frame, m)
+        self._since_s = 0.0                     # time since that measurement (s)
 
     @property
     def initialized(self) -> bool:
@@ -150,7 +152,27 @@ class GroundTracker:
         return None if self._kf is None else self._kf.x[2:, 0].copy()
 
     def clear(self) -> None:
-        self._kf = None
+        self._kf, self._seen, self._since_s = None, None, 0.0
+
+    def reachable(self, box_px: np.ndarray, odom: Odometry, speed_mps: float) -> bool:
+        """Whether a person in ``box_px`` could be the target: their ground point lies within
+        ``speed_mps`` x (time since the last measurement) of the last measured point, widened by
+        three standard deviations of the box-to-ground measurement noise along / across the line
+        of sight (a range from a box height is poor, a bearing is good). True before any
+        measurement. Pure; does not change the filter."""
+        if self._seen is None:
+            return True
+        z = self.measure(box_px, odom)
+        los = z - np.array([odom.x, odom.y])
+        rng = max(float(np.hypot(*los)), float(np.hypot(*(self._seen - np.array([odom.x, odom.y])))), 1e-6)
+        cfg = self.config
+        along = cfg.noise_floor_m + cfg.range_noise_frac * rng
+        across = along if cfg.lateral_noise_frac is None else cfg.noise_floor_m * 0.5 + cfg.lateral_noise_frac * rng
+        u = los / max(float(np.hypot(*los)), 1e-6)
+        d = z - self._seen
+        d_along, d_across = float(d @ u), float(d[0] * -u[1] + d[1] * u[0])
+        reach = speed_mps * self._since_s
+        return (d_along / (reach + 3 * along)) ** 2 + (d_across / (reach + 3 * across)) ** 2 <= 1.0
 
     def measure(self, box_px: np.ndarray, odom: Odometry) -> np.ndarray:
         """(2,) odometry-frame ground point of the person in ``box_px`` [cx, cy, w, h]."""
@@ -188,12 +210,14 @@ class GroundTracker:
             self._start(z, r)
         else:
             self._kf.update(z.reshape(2, 1), R=r)
+        self._seen, self._since_s = z, 0.0
         return z
 
     def predict(self, dt: float, coasting: bool = False) -> None:
         """Advance ``dt`` s (constant velocity); ``coasting`` also decays the velocity."""
         if self._kf is None or not dt > 0:
             return
+        self._since_s += dt
         f = np.eye(4)
         f[0, 2] = f[1, 3] = dt
         q1 = self.config.accel_std ** 2 * np.array([[dt ** 4 / 4, dt ** 3 / 2], [dt ** 3 / 2, dt ** 2]])

@@ -2,6 +2,7 @@
 per-descriptor similarity calibration."""
 import cv2
 import numpy as np
+import pytest
 
 from algo_synth import make_sequence
 from algorithms.perception.descriptor import HSVStripeConfig, HSVStripeDescriptor
@@ -90,3 +91,90 @@ def test_the_tracked_box_takes_its_size_from_the_segmented_instance():
         assert res.box is not None
         errors[on] = abs(res.box[3] - heights[-1])
     assert errors[True] < 5.0 < errors[False]   # without it the box lags the approach by tens of px
+
+
+def _vanish_and_look_alike(n: int = 40, gone_at: int = 10):
+    """The target stands at the image centre, is gone from frame ``gone_at`` on, and the same
+    sprite (a look-alike) stands far to the right from then on (~3 m aside at ~6 m range)."""
+    from algo_synth import background, person
+    w, h = 320, 240
+    bg = background(w, h, 5)
+    sprite, mask = person(24, 64, (200, 40, 40), (40, 50, 160), 1)
+    frames, labels = [], []
+    for i in range(n):
+        frame, lab = bg.copy(), np.zeros((h, w), np.uint8)
+        cx = 160 if i < gone_at else 280
+        x0, y0 = cx - 12, 150
+        frame[y0:y0 + 64, x0:x0 + 24][mask] = sprite[mask]
+        lab[y0:y0 + 64, x0:x0 + 24][mask] = 1
+        frames.append(frame), labels.append(lab)
+    return frames, labels
+
+
+def test_a_look_alike_too_far_from_the_last_sighting_is_not_re_acquired_at_once():
+    frames, labels = _vanish_and_look_alike()
+    seq = make_sequence(5)
+    proto = build_prototype(seq.reference, SEG, DESC, aux=seq.reference_labels)
+    look_alike = np.array([280.0, 182.0, 24.0, 64.0])
+    first = {}
+    for speed in (2.0, float("inf")):
+        cfg = calibrated_config(PipelineConfig(camera_hfov_deg=70.2, reach_speed_mps=speed), DESC.name)
+        p = OAVATPipeline(cfg, proto, SEG, DESC)
+        first[speed] = None
+        for k, (f, lab) in enumerate(zip(frames, labels)):
+            res = p.step(f, 0.1 * k, aux=lab, executed_action=np.zeros(4))
+            if k < 10:
+                assert res.box is not None and abs(res.box[0] - 160) < 5
+            elif res.box is not None and abs(res.box[0] - look_alike[0]) < 10 and first[speed] is None:
+                first[speed] = k
+    # without the gate the look-alike is taken as soon as the target is missed; with it, only once
+    # the target could have walked there at 2 m/s (3.2 m aside at 6.1 m: ~1.3 s)
+    assert first[float("inf")] is not None and first[float("inf")] <= 13
+    assert first[2.0] is not None and first[2.0] - first[float("inf")] >= 8
+    with pytest.raises(ValueError, match="reach_speed_mps"):
+        PipelineConfig(reach_speed_mps=0.0)
+
+
+def _hidden_then_half_hidden(n: int = 30):
+    """The target stands at the centre (frames 0-9), is hidden behind a wall (10-14), then stands
+    behind a car that hides all but its top 40 % (15 on): only that part is segmented."""
+    from algo_synth import background, person
+    w, h = 320, 240
+    bg = background(w, h, 6)
+    sprite, mask = person(24, 64, (200, 40, 40), (40, 50, 160), 1)
+    frames, labels = [], []
+    for i in range(n):
+        frame, lab = bg.copy(), np.zeros((h, w), np.uint8)
+        x0, y0 = 148, 150
+        if i < 10 or i >= 15:
+            m = mask.copy()
+            if i >= 15:
+                m[int(0.4 * 64):] = False
+            frame[y0:y0 + 64, x0:x0 + 24][m] = sprite[m]
+            lab[y0:y0 + 64, x0:x0 + 24][m] = 1
+        if 10 <= i < 15:
+            frame[100:230, 120:200] = (120, 110, 100)          # wall
+        if i >= 15:
+            frame[y0 + int(0.4 * 64):y0 + 70, 110:210] = (90, 90, 95)   # car body
+        frames.append(frame), labels.append(lab)
+    return frames, labels
+
+
+def test_a_target_half_hidden_by_a_car_is_re_acquired_on_its_visible_part():
+    frames, labels = _hidden_then_half_hidden()
+    seq = make_sequence(5)
+    proto = build_prototype(seq.reference, SEG, DESC, aux=seq.reference_labels)
+    reacquired = {}
+    for on in (True, False):
+        cfg = calibrated_config(PipelineConfig(camera_hfov_deg=70.2, amodal_features=on), DESC.name)
+        p = OAVATPipeline(cfg, proto, SEG, DESC)
+        phases = [p.step(f, 0.1 * k, aux=lab, executed_action=np.zeros(4)).phase.name for k, (f, lab)
+                  in enumerate(zip(frames, labels))]
+        assert phases[9] == "TRACK" and phases[14] != "TRACK"
+        reacquired[on] = phases[15:]
+    # the fragment's own stripes put the shirt where the trousers belong; described on its box
+    # extended down to the learnt aspect (the car's pixels masked out) it matches at once, and the
+    # tracker's appearance term, judged the same way, keeps it (for as long as the aspect, which
+    # learns from this box too, stays near the person's)
+    assert reacquired[True][:5] == ["TRACK"] * 5
+    assert "TRACK" not in reacquired[False]

@@ -120,3 +120,28 @@ def test_config_errors_are_clear():
         GroundConfig(mode="none")
     with pytest.raises(ValueError, match="velocity_tau_s"):
         GroundConfig(velocity_tau_s=0.0)
+
+
+def _person_box(cam, x: float, y: float) -> np.ndarray:
+    """[cx, cy, w, h] px of a 1.71 m person standing x m ahead, y m to the left (drone at the origin)."""
+    f = cam.focal_px
+    h = f * 1.71 / x
+    return np.array([0.5 * cam.width - f * y / x, 60.0, 0.35 * h, h])
+
+
+def test_a_look_alike_farther_than_the_target_could_have_walked_is_not_reachable():
+    cam = camera_from_hfov(160, 120, 70.2)
+    g, odom = GroundTracker(cam), Odometry()
+    assert g.reachable(_person_box(cam, 3.0, 2.0), odom, 2.0)        # nothing seen yet: anyone
+    g.update(_person_box(cam, 3.0, 0.0), 1.0, odom)                  # seen 3 m ahead, then lost
+    for _ in range(5):                                               # 0.5 s later ...
+        g.predict(0.1, coasting=True)
+    near, beside, far_back = _person_box(cam, 3.0, 0.8), _person_box(cam, 3.0, 2.5), _person_box(cam, 4.0, 0.0)
+    assert g.reachable(near, odom, 2.0)            # 0.8 m aside: walkable in 0.5 s
+    assert not g.reachable(beside, odom, 2.0)      # 2.5 m aside: not at 2 m/s (+3 sigma of 0.11 m)
+    assert g.reachable(far_back, odom, 2.0)        # 1 m farther: within a range error (3 x 0.7 m)
+    for _ in range(10):                            # ... 1.5 s later anyone 2.5 m aside could be the target
+        g.predict(0.1, coasting=True)
+    assert g.reachable(beside, odom, 2.0)
+    g.clear()
+    assert g.reachable(beside, odom, 0.1)
