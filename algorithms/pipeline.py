@@ -22,7 +22,10 @@ c_t >= eta_c: Kalman update + gated prototype enhancement; else PREDICT.
 PREDICT/PLAN -> Kalman coasts (with ``camera_hfov_deg`` set, the predicted box is the
 projection of a world-frame ground-point filter dead-reckoned from the executed commands:
 ``algorithms.tracking.ground``); re-detection near the predicted box, then the
-full frame; a match re-initialises tracker and Kalman (reset on re-acquisition).
+full frame, among the candidates the target could have walked to since its last sighting
+(``reach_speed_mps``); a candidate cut off at the bottom (legs behind a car) is described on
+its box extended to the person's aspect (``amodal_features``); a match re-initialises
+tracker and Kalman (reset on re-acquisition).
 See algorithms/README.md for where and why this goes beyond the paper.
 Actions: TRACK and PREDICT follow the (filtered / predicted) box with the PID;
 PLAN calls ``planner(image, normalized predicted box)``; without a planner, or
@@ -91,8 +94,12 @@ class PipelineConfig:
     max_unassociated: int = 5     # detector frames in a row with no candidate under the tracker box -> lost
     redetect_min_margin: float = 0.0   # full-frame (re-)detection: best must beat the runner-up by this (0 = paper)
     redetect_max_scale: float = 2.0    # PREDICT re-detection and snap: candidate height within this factor
-    reach_speed_mps: float = 2.0       # PREDICT/PLAN re-detection: within this speed x time lost of the last sighting (inf = off)
-    #                                    of the predicted / tracked box height (inf = off)
+    #                                    of the predicted / tracked box height (inf = off); with the
+    #                                    reach gate on, only "not smaller by more than this" applies
+    reach_speed_mps: float = 2.0       # PREDICT/PLAN re-detection (and a re-identification away from a
+    #                                    vanished target): a candidate's ground point within this speed x
+    #                                    the time since the last sighting, + 3 sigma of range / bearing
+    #                                    noise (world-frame coasting only; inf = off)
     measure_with_segment: bool = False # TRACK: the associated, unoccluded instance box is the measurement
     size_from_instance: bool = True    # TRACK: ... only its size (the correlation filter's scale lags;
     #                                    measure_with_segment takes precedence)
@@ -108,9 +115,10 @@ class PipelineConfig:
     # aspect falls outside [1 / amodal_tolerance, amodal_tolerance] x that is widened (or made
     # taller) back to it before the controller, the planner and the size gates see it.
     amodal_size: bool = True
-    # PREDICT/PLAN re-detection: a masked candidate too wide for its height (legs hidden by a car)
-    # is also described on its box extended downward to the learnt aspect, so that the
-    # descriptor's stripes / pooling see the visible part where it belongs
+    # a masked candidate too wide for its height (legs hidden by a car) is also described on its
+    # box extended downward to the learnt aspect, so that the descriptor's stripes / pooling see
+    # the visible part where it belongs; used by PREDICT/PLAN re-detection and by the tracker's
+    # appearance term, never by the prototype enhancement
     amodal_features: bool = True
     amodal_tolerance: float = 1.35
     amodal_aspect_init: float = 0.35   # w / h of a standing person, until one is measured

@@ -93,28 +93,53 @@ def test_the_tracked_box_takes_its_size_from_the_segmented_instance():
     assert errors[True] < 5.0 < errors[False]   # without it the box lags the approach by tens of px
 
 
-def _vanish_and_look_alike(n: int = 40, gone_at: int = 10):
-    """The target stands at the image centre, is gone from frame ``gone_at`` on, and the same
-    sprite (a look-alike) stands far to the right from then on (~3 m aside at ~6 m range)."""
+def _standing_scene(n: int, bg_seed: int, draw):
+    """``n`` 320x240 frames of the make_sequence target sprite (24x64 px) standing on a fixed
+    background; ``draw(i, frame, labels, sprite, mask)`` pastes what frame ``i`` shows."""
     from algo_synth import background, person
-    w, h = 320, 240
-    bg = background(w, h, 5)
+    bg = background(320, 240, bg_seed)
     sprite, mask = person(24, 64, (200, 40, 40), (40, 50, 160), 1)
     frames, labels = [], []
     for i in range(n):
-        frame, lab = bg.copy(), np.zeros((h, w), np.uint8)
-        cx = 160 if i < gone_at else 280
-        x0, y0 = cx - 12, 150
-        frame[y0:y0 + 64, x0:x0 + 24][mask] = sprite[mask]
-        lab[y0:y0 + 64, x0:x0 + 24][mask] = 1
+        frame, lab = bg.copy(), np.zeros((240, 320), np.uint8)
+        draw(i, frame, lab, sprite, mask)
         frames.append(frame), labels.append(lab)
     return frames, labels
 
 
-def test_a_look_alike_too_far_from_the_last_sighting_is_not_re_acquired_at_once():
-    frames, labels = _vanish_and_look_alike()
+def _paste(frame, lab, sprite, mask, x0, y0=150):
+    frame[y0:y0 + 64, x0:x0 + 24][mask] = sprite[mask]
+    lab[y0:y0 + 64, x0:x0 + 24][mask] = 1
+
+
+def _vanish_and_look_alike(i, frame, lab, sprite, mask):
+    """The target stands at the image centre until frame 10; from then on it is gone and the same
+    sprite (a look-alike) stands far to the right (~3 m aside at ~6 m range)."""
+    _paste(frame, lab, sprite, mask, (160 if i < 10 else 280) - 12)
+
+
+def _hidden_then_half_hidden(i, frame, lab, sprite, mask):
+    """The target stands at the centre (frames 0-9), is hidden behind a wall (10-14), then stands
+    behind a car that hides all but its top 40 % (15 on): only that part is segmented."""
+    if 10 <= i < 15:
+        frame[100:230, 120:200] = (120, 110, 100)                  # wall
+        return
+    visible = mask.copy()
+    if i >= 15:
+        visible[int(0.4 * 64):] = False
+    _paste(frame, lab, sprite, visible, 148)
+    if i >= 15:
+        frame[150 + int(0.4 * 64):220, 110:210] = (90, 90, 95)     # car body
+
+
+def _reference_prototype():
     seq = make_sequence(5)
-    proto = build_prototype(seq.reference, SEG, DESC, aux=seq.reference_labels)
+    return build_prototype(seq.reference, SEG, DESC, aux=seq.reference_labels)
+
+
+def test_a_look_alike_too_far_from_the_last_sighting_is_not_re_acquired_at_once():
+    frames, labels = _standing_scene(40, 5, _vanish_and_look_alike)
+    proto = _reference_prototype()
     look_alike = np.array([280.0, 182.0, 24.0, 64.0])
     first = {}
     for speed in (2.0, float("inf")):
@@ -135,35 +160,9 @@ def test_a_look_alike_too_far_from_the_last_sighting_is_not_re_acquired_at_once(
         PipelineConfig(reach_speed_mps=0.0)
 
 
-def _hidden_then_half_hidden(n: int = 30):
-    """The target stands at the centre (frames 0-9), is hidden behind a wall (10-14), then stands
-    behind a car that hides all but its top 40 % (15 on): only that part is segmented."""
-    from algo_synth import background, person
-    w, h = 320, 240
-    bg = background(w, h, 6)
-    sprite, mask = person(24, 64, (200, 40, 40), (40, 50, 160), 1)
-    frames, labels = [], []
-    for i in range(n):
-        frame, lab = bg.copy(), np.zeros((h, w), np.uint8)
-        x0, y0 = 148, 150
-        if i < 10 or i >= 15:
-            m = mask.copy()
-            if i >= 15:
-                m[int(0.4 * 64):] = False
-            frame[y0:y0 + 64, x0:x0 + 24][m] = sprite[m]
-            lab[y0:y0 + 64, x0:x0 + 24][m] = 1
-        if 10 <= i < 15:
-            frame[100:230, 120:200] = (120, 110, 100)          # wall
-        if i >= 15:
-            frame[y0 + int(0.4 * 64):y0 + 70, 110:210] = (90, 90, 95)   # car body
-        frames.append(frame), labels.append(lab)
-    return frames, labels
-
-
 def test_a_target_half_hidden_by_a_car_is_re_acquired_on_its_visible_part():
-    frames, labels = _hidden_then_half_hidden()
-    seq = make_sequence(5)
-    proto = build_prototype(seq.reference, SEG, DESC, aux=seq.reference_labels)
+    frames, labels = _standing_scene(30, 6, _hidden_then_half_hidden)
+    proto = _reference_prototype()
     reacquired = {}
     for on in (True, False):
         cfg = calibrated_config(PipelineConfig(camera_hfov_deg=70.2, amodal_features=on), DESC.name)
