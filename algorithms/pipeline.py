@@ -497,6 +497,10 @@ class OAVATPipeline:
                 feats[j] = f
         return det if feats is det.features else Detections(det.candidates, feats)
 
+    def _reachable(self, ground: GroundTracker, box: np.ndarray) -> bool:
+        """The reach gate for one candidate box (its amodal box); True before any sighting."""
+        return ground.reachable(self.amodal(box), self.odometry, self.config.reach_speed_mps)
+
     def _learn_aspect(self, det: Detections, j: int, image_size: tuple[int, int]) -> None:
         """Update the aspect from instance j when it is clean: not cut by the border of the
         (W, H) image and not overlapping another instance (then its box is the whole person)."""
@@ -555,7 +559,7 @@ class OAVATPipeline:
         ground = self._ground_for(image_rgb)
         # with the world-frame reach gate on, a candidate larger than expected (the target come
         # nearer, or a nearer person) is judged by where it stands, not refused for its size
-        larger_ok = ground is not None and math.isfinite(cfg.reach_speed_mps)
+        reach_on = ground is not None and math.isfinite(cfg.reach_speed_mps)
         if ground is not None:
             self.odometry.advance(self._last_action, dt)
             ground.predict(dt, coasting=phase != Phase.TRACK)
@@ -588,7 +592,7 @@ class OAVATPipeline:
                 # nearby, the correlation filter drifted -> re-initialise it there
                 res = self.detection.match(det, near=z, radius=cfg.redetect_radius, local_only=True)
                 ok = res.index is not None and iou_matrix(z, det.boxes[res.index])[0, 0] >= cfg.snap_min_iou \
-                    and _scale_ok(det.boxes[res.index], z, cfg.redetect_max_scale, larger_ok)
+                    and _scale_ok(det.boxes[res.index], z, cfg.redetect_max_scale, reach_on)
                 if ok:  # clear winner over *every* other candidate of the frame, not just the local ones
                     others = np.delete(res.scores, res.index)
                     ok = others.size == 0 or res.scores[res.index] - others.max() >= cfg.ema.min_margin
@@ -613,12 +617,10 @@ class OAVATPipeline:
                 s_tracked = float(s_all[jt]) if jt is not None else (sim if sim is not None else 0.0)
                 # with no instance under the tracker box the target has just gone (behind something):
                 # the candidate must be where it could have walked since its last sighting
-                reach_ok = jt is not None or ground is None or not ground.initialized \
-                    or not math.isfinite(cfg.reach_speed_mps) \
-                    or ground.reachable(self.amodal(det.boxes[k]), self.odometry, cfg.reach_speed_mps)
+                reach_ok = jt is not None or not reach_on or self._reachable(ground, det.boxes[k])
                 if (jt is not None or not cfg.switch_requires_instance) and k != jt and s_all[k] > cfg.eta_s \
                         and s_all[k] - s_tracked >= cfg.switch_margin \
-                        and _scale_ok(det.boxes[k], z, cfg.redetect_max_scale, larger_ok) and reach_ok:
+                        and _scale_ok(det.boxes[k], z, cfg.redetect_max_scale, reach_on) and reach_ok:
                     z = det.candidates[k].box.copy()
                     sim = float(s_all[k])
                     self.tracking.acquire(image_rgb, z)
@@ -678,13 +680,11 @@ class OAVATPipeline:
                     # is not it, and following its small box would make the drone charge
                     ref = self.amodal(predicted)
                     allowed = np.array([_scale_ok(self.amodal(b) if cfg.amodal_features else b, ref,
-                                                  cfg.redetect_max_scale, larger_ok) for b in det.boxes])
-                if ground is not None and ground.initialized and phase != Phase.DETECT \
-                        and math.isfinite(cfg.reach_speed_mps):
+                                                  cfg.redetect_max_scale, reach_on) for b in det.boxes])
+                if reach_on and phase != Phase.DETECT:
                     # nobody walks faster than reach_speed_mps: a look-alike farther from where the
                     # target was last seen than it could have walked since is not the target
-                    reach = np.array([ground.reachable(self.amodal(b), self.odometry, cfg.reach_speed_mps)
-                                      for b in det.boxes])
+                    reach = np.array([self._reachable(ground, b) for b in det.boxes])
                     allowed = reach if allowed is None else allowed & reach
                 if predicted is not None:   # near the Kalman prediction first ...
                     res = self.detection.match(det, near=predicted, radius=cfg.redetect_radius, local_only=True,

@@ -164,10 +164,8 @@ class GroundTracker:
             return True
         z = self.measure(box_px, odom)
         los = z - np.array([odom.x, odom.y])
-        rng = max(float(np.hypot(*los)), float(np.hypot(*(self._seen - np.array([odom.x, odom.y])))), 1e-6)
-        cfg = self.config
-        along = cfg.noise_floor_m + cfg.range_noise_frac * rng
-        across = along if cfg.lateral_noise_frac is None else cfg.noise_floor_m * 0.5 + cfg.lateral_noise_frac * rng
+        along, across = self._noise_std(max(float(np.hypot(*los)),
+                                            float(np.hypot(*(self._seen - np.array([odom.x, odom.y])))), 1e-6))
         u = los / max(float(np.hypot(*los)), 1e-6)
         d = z - self._seen
         d_along, d_across = float(d @ u), float(d[0] * -u[1] + d[1] * u[0])
@@ -179,15 +177,23 @@ class GroundTracker:
         p = self.camera.box_to_ground_point(self.camera.normalize_box(box_px), self.config.person_height_m)
         return odom.to_world(p)
 
+    def _noise_std(self, range_m: float) -> tuple[float, float]:
+        """Measurement noise std (m) along and across the line of sight of a point ``range_m`` away,
+        before the confidence term (isotropic: both the range noise)."""
+        cfg = self.config
+        along = cfg.noise_floor_m + cfg.range_noise_frac * range_m
+        if cfg.lateral_noise_frac is None:
+            return along, along
+        return along, cfg.noise_floor_m * 0.5 + cfg.lateral_noise_frac * range_m
+
     def _noise(self, line_of_sight: np.ndarray, confidence: float) -> np.ndarray:
         """(2, 2) measurement covariance for a point ``line_of_sight`` (2,) m from the drone."""
         cfg = self.config
         range_m = float(np.hypot(*line_of_sight))
-        std = cfg.noise_floor_m + cfg.range_noise_frac * range_m
+        std, lat = self._noise_std(range_m)
         k = 1.0 + (cfg.conf_gain * sigma2(confidence, cfg.lam, cfg.gamma) if cfg.mode == "confidence" else 0.0)
         if cfg.lateral_noise_frac is None or range_m < 1e-6:
             return np.eye(2) * std ** 2 * k
-        lat = cfg.noise_floor_m * 0.5 + cfg.lateral_noise_frac * range_m
         u = np.asarray(line_of_sight, dtype=np.float64) / range_m
         rot = np.array([[u[0], -u[1]], [u[1], u[0]]])   # columns: along, across the line of sight
         return rot @ np.diag([std ** 2, lat ** 2]) @ rot.T * k
