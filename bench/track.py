@@ -9,7 +9,9 @@ wall-clock dependence, so a seed gives the same episode for every tracker. Episo
 uses seed `--seed + i`. Writes `results.md`, `results.csv`, top-down trajectory plots (target and
 drone, target-invisible steps marked) and per-episode rewards to `--out`; `--trace` adds one CSV
 per episode (`traces/`: phase, IoU with the ground truth, visibility, range, bearing, similarity,
-confidence and action at every step), the first thing to read when an episode fails. `--json` prints, last,
+confidence and action at every step), the first thing to read when an episode fails; `--failures`
+classifies each failed episode (`bench/failures.py`) into `failures.md` and draws its frames around
+the loss into `failures/`. `--json` prints, last,
 `{"results": {TRACKER: {MAP: {"AR", "EL", "SR"}, ..., "overall": {...}}}, "steps_per_s": ...}`.
 """
 from __future__ import annotations
@@ -46,7 +48,9 @@ class EpisodeResult:
     target: list = field(default_factory=list)
     visible: list = field(default_factory=list)
     rewards: list = field(default_factory=list)
-    trace: list = field(default_factory=list)   # per-step rows (TRACE_COLUMNS) with --trace
+    trace: list = field(default_factory=list)   # per-step rows (TRACE_COLUMNS) with --trace / --failures
+    failure: Optional[dict] = None              # --failures: bench.failures.FailureReport of a failed episode
+    failure_frames: Optional[np.ndarray] = None # ... and its frames around the loss (montage, uint8)
 
 
 TRACE_COLUMNS = ("step", "phase", "iou", "visible", "visible_fraction", "rho_m", "theta_deg", "similarity",
@@ -73,21 +77,54 @@ def _trace_row(step: int, policy, info: dict, action: np.ndarray) -> tuple:
             round(conf, 3), *[round(float(a), 3) for a in action])
 
 
+FAILURE_FRAMES_BEFORE, FAILURE_FRAMES_AFTER, FAILURE_FRAME_STRIDE = 8, 22, 2
+
+
+def _failure_tile(step: int, obs, policy, info: dict) -> np.ndarray:
+    """The frame (H, W, 3) RGB with the target's ground-truth amodal box (green) and the
+    pipeline's box or predicted box (red), labelled with step, phase and visible fraction."""
+    import cv2
+
+    from bench.failures import draw_box
+
+    tile = np.ascontiguousarray(obs.rgb).copy()
+    res = getattr(policy, "last", None)
+    gt = info.get("amodal_box")
+    draw_box(tile, None if gt is None else np.asarray(gt, dtype=np.float64), (0, 255, 0))
+    phase = "-"
+    if res is not None:
+        phase = res.phase.value
+        box = res.box if res.box is not None else res.predicted_box
+        draw_box(tile, None if box is None else np.asarray(box, dtype=np.float64), (255, 0, 0))
+    cv2.putText(tile, f"{step} {phase} {float(info['visible_fraction']):.2f}", (2, 10),
+                cv2.FONT_HERSHEY_PLAIN, 0.7, (255, 255, 255), 1)
+    return tile
+
+
 def run_episode(tracker: str, map_name: str, episode: int, seed: int, max_steps: int,
-                trace: bool = False) -> EpisodeResult:
-    """One lock-step episode (blocking; ~5-20 s on one core); ``trace`` records `TRACE_COLUMNS`."""
+                trace: bool = False, failures: bool = False) -> EpisodeResult:
+    """One lock-step episode (blocking; ~5-20 s on one core); ``trace`` records `TRACE_COLUMNS`;
+    ``failures`` also classifies a failed episode (`bench.failures`) and keeps its frames around
+    the loss (a ring buffer of the last frames: the loss lies at most ``lost_steps`` back)."""
+    from collections import deque
+
     from sim import TrackingWorld, WorldConfig
 
     policy = make_tracker(tracker)
+    trace = trace or failures
     t0 = time.perf_counter()
     with TrackingWorld(WorldConfig(map_name=map_name, seed=seed, max_steps=max_steps)) as world:
         obs, info = world.reset(seed)
         policy.reset(world, obs, info)
         res = EpisodeResult(tracker, map_name, episode, seed, 0.0, 0, False, 0, 0.0)
+        keep = world.metrics_cfg.lost_steps + FAILURE_FRAMES_BEFORE + 2
+        frames: deque = deque(maxlen=keep)
         while True:
             action = policy.act(obs, info)
             if trace:
                 res.trace.append(_trace_row(info["step"], policy, info, action))
+            if failures:
+                frames.append((info["step"], _failure_tile(info["step"], obs, policy, info)))
             obs, reward, terminated, truncated, info = world.step(action)
             st = world.state
             res.drone.append((round(st.drone.x, 3), round(st.drone.y, 3)))
@@ -99,7 +136,21 @@ def run_episode(tracker: str, map_name: str, episode: int, seed: int, max_steps:
         stats = world.episode_stats
     res.reward_sum, res.length, res.success = stats.reward_sum, stats.length, stats.success
     res.collisions, res.seconds = stats.collisions, time.perf_counter() - t0
+    if failures and not res.success and res.trace:
+        _record_failure(res, frames, policy)
     return res
+
+
+def _record_failure(res: EpisodeResult, frames, policy) -> None:
+    """Classify the failed episode ``res`` and draw its frames from the loss - 8 to + 22 steps."""
+    from bench.failures import classify, montage
+
+    report = classify(res.trace)
+    res.failure = report.as_dict()
+    lo, hi = report.lost_step - FAILURE_FRAMES_BEFORE, report.lost_step + FAILURE_FRAMES_AFTER
+    tiles = [tile for step, tile in frames if lo <= step <= hi and (step - lo) % FAILURE_FRAME_STRIDE == 0]
+    if tiles:
+        res.failure_frames = montage(tiles)
 
 
 def _task(args: tuple) -> EpisodeResult:
@@ -191,6 +242,37 @@ def _write_traces(results: list[EpisodeResult], folder: Path) -> None:
             w.writerows(r.trace)
 
 
+def _write_failures(results: list[EpisodeResult], out: Path) -> str:
+    """failures.md (one row per failed episode, then the count of each class per tracker) and
+    failures/TRACKER-MAP-SEED.png; returns the counts as text."""
+    import cv2
+
+    from bench.failures import FAILURE_KINDS
+
+    folder = out / "failures"
+    folder.mkdir(parents=True, exist_ok=True)
+    failed = [r for r in results if r.failure is not None]
+    lines = ["| tracker | map | seed | AR | class | lost at step | rho m | bearing deg | visible fraction "
+             "| phase 15 steps later | closest m |", "|---" * 11 + "|"]
+    for r in failed:
+        f = r.failure
+        lines.append(f"| {r.tracker} | {r.map_name} | {r.seed} | {r.reward_sum:.0f} | {f['kind']} | {f['lost_step']} "
+                     f"| {f['rho_m']:.1f} | {f['theta_deg']:.0f} | {f['visible_fraction']:.2f} | {f['phase_after']} "
+                     f"| {f['min_rho_m']:.1f} |")
+        if r.failure_frames is not None:
+            cv2.imwrite(str(folder / f"{r.tracker}-{r.map_name}-{r.seed}.png"), r.failure_frames[:, :, ::-1])
+    counts = ["", "| tracker | episodes | failed | " + " | ".join(FAILURE_KINDS) + " |",
+              "|---" * (3 + len(FAILURE_KINDS)) + "|"]
+    for t in sorted({r.tracker for r in results}, key=list(TRACKERS).index):
+        mine = [r for r in failed if r.tracker == t]
+        n = sum(r.tracker == t for r in results)
+        counts.append(f"| {t} | {n} | {len(mine)} | "
+                      + " | ".join(str(sum(r.failure["kind"] == k for r in mine)) for k in FAILURE_KINDS) + " |")
+    text = "\n".join(counts[1:]) + "\n"
+    (out / "failures.md").write_text("\n".join(lines + counts) + "\n")
+    return text
+
+
 def main(argv: Optional[list[str]] = None) -> int:
     from sim.maps import MAP_NAMES
 
@@ -207,6 +289,10 @@ def main(argv: Optional[list[str]] = None) -> int:
     p.add_argument("--trace", action="store_true",
                    help="write traces/TRACKER-MAP-SEED.csv per episode: phase, IoU with the ground truth, "
                         "visibility, range, bearing, similarity, confidence, action per step")
+    p.add_argument("--failures", action="store_true",
+                   help="classify every failed episode (bench/failures.py: identity, wrong_lock, overshoot, "
+                        "out_of_view, hidden) into failures.md and draw its frames around the loss into "
+                        "failures/TRACKER-MAP-SEED.png (green: ground truth, red: the pipeline's box)")
     p.add_argument("--list-maps", action="store_true")
     p.add_argument("--list-trackers", action="store_true")
     args = p.parse_args(argv)
@@ -232,7 +318,7 @@ def main(argv: Optional[list[str]] = None) -> int:
         except Unavailable as exc:
             print(f"oavat bench track: tracker {t!r} is not available: {exc}", file=sys.stderr)
             return 2
-    tasks = [(t, m, i, args.seed + i, args.max_steps, args.trace)
+    tasks = [(t, m, i, args.seed + i, args.max_steps, args.trace, args.failures)
              for t in trackers for m in maps for i in range(args.episodes)]
     print(f"running {len(tasks)} episodes ({len(trackers)} trackers x {len(maps)} maps x {args.episodes}) "
           f"on {args.jobs} processes", flush=True)
@@ -257,6 +343,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     plots = _plots(results, args.out)
     if args.trace:
         _write_traces(results, args.out / "traces")
+    if args.failures:
+        print(_write_failures(results, args.out), end="")
     steps = sum(r.length for r in results)
     busy = sum(r.seconds for r in results)
     print((args.out / "results.md").read_text())

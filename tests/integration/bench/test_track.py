@@ -43,3 +43,21 @@ def test_trace_writes_one_csv_per_episode_with_the_pipeline_state(tmp_path, caps
     assert rows[-1]["phase"] == "track" and float(rows[-1]["iou"]) > 0.3    # on the target in the open room
     oracle = list(csv.DictReader((tmp_path / "traces" / "oracle-simple_room-1000.csv").open()))
     assert oracle[0]["phase"] == "-" and float(oracle[0]["iou"]) == -1.0    # no pipeline: state left blank
+
+
+def test_failures_are_classified_and_drawn_around_the_loss(tmp_path, capsys):
+    # a hovering drone loses the walker in the open room within 120 steps; the pipeline keeps it
+    import cv2
+    rc = main(["--tracker", "idle,oavat-pid", "--maps", "simple_room", "--episodes", "1", "--max-steps", "120",
+               "--jobs", "1", "--out", str(tmp_path), "--failures", "--json"])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert set(res) >= {"results", "steps_per_s"}                       # the JSON is unchanged by --failures
+    assert res["results"]["idle"]["overall"]["SR"] == 0.0 and res["results"]["oavat-pid"]["overall"]["SR"] == 1.0
+    table = (tmp_path / "failures.md").read_text().splitlines()
+    rows = [line for line in table if line.startswith("| idle | simple_room | 1000 |")]
+    assert len(rows) == 1 and not any(line.startswith("| oavat-pid | simple_room") for line in table)
+    kind = rows[0].split("|")[5].strip()
+    assert kind == "out_of_view"                                        # it walked out of the image (idle has no box)
+    strip = cv2.imread(str(tmp_path / "failures" / "idle-simple_room-1000.png"))
+    assert strip is not None and strip.shape[1] == 4 * 160 and strip.shape[0] % 120 == 0
