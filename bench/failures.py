@@ -1,7 +1,8 @@
-"""Why a closed-loop episode failed: a class read from its trace, and a strip of frames around the loss.
+"""Why a closed-loop episode failed: a class read from its trace, a strip of frames around the loss
+and a top-down view of what the drone, the target and the pipeline's prediction did after it.
 
-Used by ``oavat bench track --failures``. Pure functions over the rows `bench.track` records
-(``TRACE_COLUMNS`` order); no simulator, no pipeline.
+Used by ``oavat bench track --failures``. Functions over what `bench.track` records (trace rows in
+``TRACE_COLUMNS`` order, world positions); no simulator, no pipeline.
 
 The loss step is the last step on which the target counted as visible (the paper's rule) before
 the final invisible streak (the one that ended the episode, or ran to its end). Classes, first
@@ -108,3 +109,48 @@ def montage(tiles: Sequence[np.ndarray], columns: int = 4) -> np.ndarray:
     pad = [np.zeros_like(tiles[0])] * ((-len(tiles)) % columns)
     ts = list(tiles) + pad
     return np.vstack([np.hstack(ts[i:i + columns]) for i in range(0, len(ts), columns)])
+
+
+def topdown(obstacles: Sequence, drone: np.ndarray, target: np.ndarray, predicted: np.ndarray,
+            lost: int, title: str = "", margin_m: float = 2.0) -> np.ndarray:
+    """Top-down view (RGB uint8 image) of the steps from ``lost`` - 8 on: obstacle footprints
+    (``sim.maps.Obstacle``-like: cx, cy, hx, hy), the target's path (red), the drone's (blue,
+    triangle at its last position), the pipeline's world-frame prediction of the target (orange;
+    NaN rows where it had none) and both positions at the loss (circles).
+
+    drone, target, predicted: (T, 2) world metres per step. Blocking (matplotlib, ~50 ms)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    d, g, q = (np.asarray(a, dtype=np.float64).reshape(-1, 2) for a in (drone, target, predicted))
+    if not (len(d) == len(g) == len(q)) or len(d) == 0:
+        raise ValueError(f"topdown: drone, target and predicted need the same number of steps > 0, "
+                         f"got {len(d)}, {len(g)}, {len(q)}")
+    lo = min(max(lost - 8, 0), len(d) - 1)
+    k = min(max(lost, 0), len(d) - 1)
+    d, g, q = d[lo:], g[lo:], q[lo:]
+    pts = np.vstack([d, g, q[np.all(np.isfinite(q), axis=1)]])
+    x0, y0 = pts.min(axis=0) - margin_m
+    x1, y1 = pts.max(axis=0) + margin_m
+    fig, ax = plt.subplots(figsize=(4.0, 4.0), dpi=100)
+    for ob in obstacles:
+        ax.add_patch(plt.Rectangle((ob.cx - ob.hx, ob.cy - ob.hy), 2 * ob.hx, 2 * ob.hy, color="0.7", zorder=0))
+    ax.plot(g[:, 0], g[:, 1], color="tab:red", lw=1.2, label="target")
+    ax.plot(d[:, 0], d[:, 1], color="tab:blue", lw=1.2, label="drone")
+    ax.plot(q[:, 0], q[:, 1], color="tab:orange", lw=1.0, ls="--", label="predicted target")
+    j = k - lo
+    ax.scatter([g[j, 0]], [g[j, 1]], color="tab:red", s=25, zorder=3)
+    ax.scatter([d[j, 0]], [d[j, 1]], color="tab:blue", s=25, zorder=3, label="at the loss")
+    ax.scatter([d[-1, 0]], [d[-1, 1]], color="tab:blue", marker="^", s=30, zorder=3)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal")
+    ax.tick_params(labelsize=6)
+    ax.legend(fontsize=6, loc="best")
+    ax.set_title(title, fontsize=7)
+    fig.tight_layout()
+    fig.canvas.draw()
+    image = np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy()
+    plt.close(fig)
+    return image

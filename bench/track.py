@@ -11,7 +11,7 @@ drone, target-invisible steps marked) and per-episode rewards to `--out`; `--tra
 per episode (`traces/`: phase, IoU with the ground truth, visibility, range, bearing, similarity,
 confidence and action at every step), the first thing to read when an episode fails; `--failures`
 classifies each failed episode (`bench/failures.py`) into `failures.md` and draws its frames around
-the loss into `failures/`. `--json` prints, last,
+the loss and a top-down view of target, drone and prediction into `failures/`. `--json` prints, last,
 `{"results": {TRACKER: {MAP: {"AR", "EL", "SR"}, ..., "overall": {...}}}, "steps_per_s": ...}`.
 """
 from __future__ import annotations
@@ -51,6 +51,7 @@ class EpisodeResult:
     trace: list = field(default_factory=list)   # per-step rows (TRACE_COLUMNS) with --trace / --failures
     failure: Optional[dict] = None              # --failures: bench.failures.FailureReport of a failed episode
     failure_frames: Optional[np.ndarray] = None # ... and its frames around the loss (montage, uint8)
+    predicted: list = field(default_factory=list)  # --failures: the pipeline's world-frame target prediction
 
 
 TRACE_COLUMNS = ("step", "phase", "iou", "visible", "visible_fraction", "rho_m", "theta_deg", "similarity",
@@ -101,6 +102,16 @@ def _failure_tile(step: int, obs, policy, info: dict) -> np.ndarray:
     return tile
 
 
+def _predicted_world(policy, start: tuple) -> tuple[float, float]:
+    """The pipeline's world-frame filter estimate of the target in world metres (NaN without one)."""
+    ground = getattr(getattr(policy, "pipe", None), "ground", None)
+    if ground is None or not ground.initialized:
+        return (math.nan, math.nan)
+    p = ground.position
+    c, s = math.cos(start[3]), math.sin(start[3])
+    return (round(start[0] + c * p[0] - s * p[1], 3), round(start[1] + s * p[0] + c * p[1], 3))
+
+
 def run_episode(tracker: str, map_name: str, episode: int, seed: int, max_steps: int,
                 trace: bool = False, failures: bool = False) -> EpisodeResult:
     """One lock-step episode (blocking; ~5-20 s on one core); ``trace`` records `TRACE_COLUMNS`;
@@ -119,12 +130,14 @@ def run_episode(tracker: str, map_name: str, episode: int, seed: int, max_steps:
         res = EpisodeResult(tracker, map_name, episode, seed, 0.0, 0, False, 0, 0.0)
         keep = world.metrics_cfg.lost_steps + FAILURE_FRAMES_BEFORE + 2
         frames: deque = deque(maxlen=keep)
+        start = info["drone_pose"]   # the pipeline's odometry frame is the drone's start pose
         while True:
             action = policy.act(obs, info)
             if trace:
                 res.trace.append(_trace_row(info["step"], policy, info, action))
             if failures:
                 frames.append((info["step"], _failure_tile(info["step"], obs, policy, info)))
+                res.predicted.append(_predicted_world(policy, start))
             obs, reward, terminated, truncated, info = world.step(action)
             st = world.state
             res.drone.append((round(st.drone.x, 3), round(st.drone.y, 3)))
@@ -247,7 +260,8 @@ def _write_failures(results: list[EpisodeResult], out: Path) -> str:
     failures/TRACKER-MAP-SEED.png; returns the counts as text."""
     import cv2
 
-    from bench.failures import FAILURE_KINDS
+    from bench.failures import FAILURE_KINDS, topdown
+    from sim.maps import get_map
 
     folder = out / "failures"
     folder.mkdir(parents=True, exist_ok=True)
@@ -259,8 +273,16 @@ def _write_failures(results: list[EpisodeResult], out: Path) -> str:
         lines.append(f"| {r.tracker} | {r.map_name} | {r.seed} | {r.reward_sum:.0f} | {f['kind']} | {f['lost_step']} "
                      f"| {f['rho_m']:.1f} | {f['theta_deg']:.0f} | {f['visible_fraction']:.2f} | {f['phase_after']} "
                      f"| {f['min_rho_m']:.1f} |")
+        name = f"{r.tracker}-{r.map_name}-{r.seed}"
         if r.failure_frames is not None:
-            cv2.imwrite(str(folder / f"{r.tracker}-{r.map_name}-{r.seed}.png"), r.failure_frames[:, :, ::-1])
+            cv2.imwrite(str(folder / f"{name}.png"), r.failure_frames[:, :, ::-1])
+        if r.drone:
+            # res.drone / res.target are recorded after each step, res.predicted before it: the
+            # target and drone of step k are entries k - 1 (the start pose is not recorded)
+            view = topdown(get_map(r.map_name).all_obstacles(), np.asarray([r.drone[0]] + r.drone[:-1]),
+                           np.asarray([r.target[0]] + r.target[:-1]), np.asarray(r.predicted),
+                           f["lost_step"], f"{name}: {f['kind']} (loss at step {f['lost_step']})")
+            cv2.imwrite(str(folder / f"{name}-topdown.png"), view[:, :, ::-1])
     counts = ["", "| tracker | episodes | failed | " + " | ".join(FAILURE_KINDS) + " |",
               "|---" * (3 + len(FAILURE_KINDS)) + "|"]
     for t in sorted({r.tracker for r in results}, key=list(TRACKERS).index):
@@ -291,8 +313,9 @@ def main(argv: Optional[list[str]] = None) -> int:
                         "visibility, range, bearing, similarity, confidence, action per step")
     p.add_argument("--failures", action="store_true",
                    help="classify every failed episode (bench/failures.py: identity, wrong_lock, overshoot, "
-                        "out_of_view, hidden) into failures.md and draw its frames around the loss into "
-                        "failures/TRACKER-MAP-SEED.png (green: ground truth, red: the pipeline's box)")
+                        "out_of_view, hidden) into failures.md, draw its frames around the loss into "
+                        "failures/TRACKER-MAP-SEED.png (green: ground truth, red: the pipeline's box) and a "
+                        "top-down view of target, drone and the pipeline's prediction into ...-topdown.png")
     p.add_argument("--list-maps", action="store_true")
     p.add_argument("--list-trackers", action="store_true")
     args = p.parse_args(argv)

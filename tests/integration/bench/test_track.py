@@ -61,3 +61,5 @@ def test_failures_are_classified_and_drawn_around_the_loss(tmp_path, capsys):
     assert kind == "out_of_view"                                        # it walked out of the image (idle has no box)
     strip = cv2.imread(str(tmp_path / "failures" / "idle-simple_room-1000.png"))
     assert strip is not None and strip.shape[1] == 4 * 160 and strip.shape[0] % 120 == 0
+    view = cv2.imread(str(tmp_path / "failures" / "idle-simple_room-1000-topdown.png"))
+    assert view is not None and view.shape[0] > 200 and view.std() > 10    # drawn, not blank

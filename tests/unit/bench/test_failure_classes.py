@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from bench.failures import FAILURE_KINDS, classify, lost_step, montage
+from bench.failures import FAILURE_KINDS, classify, lost_step, montage, topdown
 from bench.track import TRACE_COLUMNS
 
 
@@ -60,3 +60,17 @@ def test_a_policy_without_boxes_is_not_called_an_identity_failure():
     rows = [tuple(-1.0 if c == "iou" else v for c, v in zip(TRACE_COLUMNS, r)) for r in rows]
     assert classify(rows).kind == "hidden"
     assert classify(_rows(0, 50)).kind == "identity"                  # never seen at all
+
+
+def test_the_top_down_view_draws_paths_with_or_without_a_prediction():
+    from types import SimpleNamespace
+    wall = SimpleNamespace(cx=0.0, cy=0.0, hx=4.0, hy=0.15)
+    t = np.linspace(0, 1, 40)[:, None]
+    drone = np.hstack([-2 + 2 * t, 1.5 + 0 * t])
+    target = np.hstack([-4.5 + 3 * t, -1 + 0 * t])
+    predicted = target + 0.3
+    predicted[:10] = np.nan                                          # no filter yet
+    image = topdown([wall], drone, target, predicted, lost=20, title="x")
+    assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3 and image.std() > 10
+    with pytest.raises(ValueError, match="same number"):
+        topdown([wall], drone, target[:5], predicted, lost=20)
