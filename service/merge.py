@@ -23,7 +23,7 @@ from typing import Optional, Protocol
 
 import numpy as np
 
-from algorithms.planning.recovery import target_ground_point
+from algorithms.planning.recovery import LookScan, target_ground_point
 from algorithms.types import normalize_box
 from protocol import PlannedPath, TrackState
 from service.config import MergeConfig
@@ -93,10 +93,14 @@ def extrapolate_box(state: TrackState, dt: float) -> Optional[np.ndarray]:
 
 class CommandMerger:
     def __init__(self, cfg: MergeConfig, controller: BoxController,
-                 follower: Optional[PathTracker] = None) -> None:
+                 follower: Optional[PathTracker] = None, scan: Optional[LookScan] = None) -> None:
+        """``scan``: how the point a recovery path faces swings about the prediction (the
+        lock-step `RecoveryController`'s default; ``LookScan(0)`` = off)."""
         self.cfg = cfg
         self.controller = controller
         self.follower = follower
+        self.scan = scan if scan is not None else LookScan()
+        self._plan_since: Optional[float] = None   # when this loss's PLAN phase began (the scan's clock)
         self.frames = FrameClock()
         self.track: Optional[TrackState] = None
         self.plan: Optional[PlannedPath] = None
@@ -137,8 +141,10 @@ class CommandMerger:
         if age > cfg.track_timeout_s:
             return zero, "hover", f"track state stale ({age * 1e3:.0f} ms)", st.frame_seq
         if st.phase == "plan":
+            if self._plan_since is None:
+                self._plan_since = now
             return self._follow_plan(now, dt, st)
-        self._following_plan = -1
+        self._following_plan, self._plan_since = -1, None
         if st.phase in ("track", "predict"):
             box = extrapolate_box(st, age)
             if box is not None:
@@ -164,14 +170,18 @@ class CommandMerger:
             return zero, "hover", why, st.frame_seq
         if self._age(plan.frame_seq, now) > self.cfg.plan_timeout_s:
             return zero, "hover", "plan stale", st.frame_seq
+        t_scan = 0.0 if self._plan_since is None else now - self._plan_since
         if plan.plan_id != self._following_plan:
-            look = None if plan.look_at is None else np.asarray(plan.look_at, dtype=np.float64)
+            look = None if plan.look_at is None else \
+                self.scan.swing(np.asarray(plan.look_at, dtype=np.float64), t_scan)
             self.follower.reset(np.asarray(plan.waypoints, dtype=np.float64), look_at=look)
             self._following_plan = plan.plan_id
         # a coasting (world-frame) prediction walks on between plans: keep facing where it is now
+        # (swept by the scan: the walker mostly turns round the corner it vanished behind)
         look = None
         if plan.look_at is not None and st.box is not None and st.box[3] > 0:
-            look = target_ground_point(normalize_box(st.box, st.frame_width, st.frame_height))
+            look = self.scan.swing(target_ground_point(normalize_box(st.box, st.frame_width, st.frame_height)),
+                                   t_scan)
         action = self.follower.step(max(dt, 1e-3), look_at=look)   # once done: hover, turning to look_at
         if self.follower.done:
             if plan.look_at is None:

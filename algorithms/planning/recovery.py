@@ -11,6 +11,7 @@ The pipeline calls `reset()` when the PLAN phase ends, so a new loss starts a ne
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path as FsPath
 from typing import Optional
@@ -62,14 +63,18 @@ class RecoveryController:
     def __init__(self, planner: Planner, dt: float = 0.1, schedule: Optional[PlanSchedule] = None,
                  follower: Optional[FollowerConfig] = None, seed: int = 0, face_target: bool = True,
                  camera: Optional[PinholeCamera] = None, track_look_at: bool = True,
-                 direct_when_clear: bool = True) -> None:
+                 direct_when_clear: bool = True, scan: Optional["LookScan"] = None) -> None:
         """``face_target``: follow each path holonomically while facing where the box puts the
         target (``PathFollower`` look-at mode; back-projected with ``camera``), else unicycle;
         ``track_look_at``: that point follows every frame's box, not only the one planned on;
         ``direct_when_clear``: at a plan tick whose straight line to the target (less a
-        ``standoff_m``) the planner's critic predicts clear, return None (the caller pursues)."""
+        ``standoff_m``) the planner's critic predicts clear, return None (the caller pursues);
+        ``scan``: how the look-at point swings about the prediction (default ``LookScan()``;
+        ``LookScan(0)`` = off)."""
         if not dt > 0:
             raise ValueError(f"dt must be > 0 s, got {dt!r}")
+        self.scan = scan if scan is not None else LookScan()
+        self._t = 0.0   # s since this loss's PLAN phase began (the scan's clock)
         self.planner, self.dt = planner, dt
         self.face_target, self.track_look_at = face_target, track_look_at
         self.direct_when_clear, self.standoff_m = direct_when_clear, 1.0
@@ -95,6 +100,7 @@ class RecoveryController:
         self.schedule.reset()
         self._active = False
         self.direct_plans = 0
+        self._t = 0.0
 
     def __call__(self, image_rgb: np.ndarray, box_norm: np.ndarray, dt: Optional[float] = None) -> Optional[np.ndarray]:
         decision = self.schedule.tick()
@@ -118,10 +124,47 @@ class RecoveryController:
         # at the end of the path the follower hovers there (still facing the target) until the next plan
         # the box may move between plans (a world-frame prediction walks on): face where it is now
         look = self.look_at(box_norm) if self.face_target and self.track_look_at and decision != "plan" else None
-        return self.follower.step(self.dt if dt is None or dt <= 0 else dt, look_at=look)
+        step = self.dt if dt is None or dt <= 0 else dt
+        self._t += step
+        return self.follower.step(step, look_at=look)
 
     def look_at(self, box_norm: np.ndarray) -> np.ndarray:
-        return target_ground_point(box_norm, self.camera)
+        """(2,) body-frame metres to face: where the box puts the target, swung by the scan."""
+        return self.scan.swing(target_ground_point(box_norm, self.camera), self._t)
+
+
+@dataclass(frozen=True)
+class LookScan:
+    """Sweep of the point a recovery path keeps the camera on: rotated about the drone by
+    ``amplitude_deg * sin(2 pi t / period_s)``, t in seconds since the loss's PLAN phase began.
+
+    Why: a walker mostly vanishes by turning round the corner of the obstacle it goes behind,
+    while the constant-velocity prediction runs straight on (traced with ``oavat bench track
+    --failures``); facing only the prediction, a drone that reaches the corner looks away from
+    the target. Sweeping +-35 deg widens what it sees from +-35 deg to about +-60 deg around the
+    prediction. Occlusion maps, seeds 2000-2029 (90 episodes): SR 0.42 -> 0.48 (7 gained, 2 lost);
+    distractor maps, seeds 5000-5019 (60): 0.70 -> 0.72. ``amplitude_deg`` 0 = off."""
+
+    amplitude_deg: float = 35.0
+    period_s: float = 2.5
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.amplitude_deg < 90.0 and self.period_s > 0.0):
+            raise ValueError(f"LookScan needs 0 <= amplitude_deg < 90 and period_s > 0, got "
+                             f"{self.amplitude_deg!r}, {self.period_s!r}")
+
+    def angle(self, t_s: float) -> float:
+        """Offset (rad, + = counter-clockwise, to the left) at ``t_s`` seconds."""
+        return math.radians(self.amplitude_deg) * math.sin(2.0 * math.pi * t_s / self.period_s)
+
+    def swing(self, point: np.ndarray, t_s: float) -> np.ndarray:
+        """(2,) body-frame point (x forward, y left, m) rotated about the drone by ``angle(t_s)``."""
+        p = np.asarray(point, dtype=np.float64).reshape(2)
+        if self.amplitude_deg == 0.0:
+            return p
+        a = self.angle(t_s)
+        c, s = math.cos(a), math.sin(a)
+        return np.array([c * p[0] - s * p[1], s * p[0] + c * p[1]])
 
 
 def direct_line_clear(planner: Planner, image_rgb: np.ndarray, box_norm: np.ndarray, standoff_m: float = 1.0,
