@@ -150,11 +150,11 @@ def run_episode(tracker: str, map_name: str, episode: int, seed: int, max_steps:
     res.reward_sum, res.length, res.success = stats.reward_sum, stats.length, stats.success
     res.collisions, res.seconds = stats.collisions, time.perf_counter() - t0
     if failures and not res.success and res.trace:
-        _record_failure(res, frames, policy)
+        _record_failure(res, frames)
     return res
 
 
-def _record_failure(res: EpisodeResult, frames, policy) -> None:
+def _record_failure(res: EpisodeResult, frames) -> None:
     """Classify the failed episode ``res`` and draw its frames from the loss - 8 to + 22 steps."""
     from bench.failures import classify, montage
 
@@ -256,8 +256,8 @@ def _write_traces(results: list[EpisodeResult], folder: Path) -> None:
 
 
 def _write_failures(results: list[EpisodeResult], out: Path) -> str:
-    """failures.md (one row per failed episode, then the count of each class per tracker) and
-    failures/TRACKER-MAP-SEED.png; returns the counts as text."""
+    """failures.md (one row per failed episode, then the count of each class per tracker),
+    failures/TRACKER-MAP-SEED.png (the frames) and ...-topdown.png; returns the counts as text."""
     import cv2
 
     from bench.failures import FAILURE_KINDS, topdown
