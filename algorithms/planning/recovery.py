@@ -136,26 +136,32 @@ class RecoveryController:
 @dataclass(frozen=True)
 class LookScan:
     """Sweep of the point a recovery path keeps the camera on: rotated about the drone by
-    ``amplitude_deg * sin(2 pi t / period_s)``, t in seconds since the loss's PLAN phase began.
+    ``amplitude_deg * sin(2 pi (t - delay_s) / period_s)`` once t, the seconds since the loss's
+    PLAN phase began, reaches ``delay_s`` (not at all before).
 
     Why: a walker mostly vanishes by turning round the corner of the obstacle it goes behind,
     while the constant-velocity prediction runs straight on (traced with ``oavat bench track
     --failures``); facing only the prediction, a drone that reaches the corner looks away from
     the target. Sweeping +-35 deg widens what it sees from +-35 deg to about +-60 deg around the
-    prediction. Occlusion maps, seeds 2000-2029 (90 episodes): SR 0.42 -> 0.48 (7 gained, 2 lost);
-    distractor maps, seeds 5000-5019 (60): 0.70 -> 0.72. ``amplitude_deg`` 0 = off."""
+    prediction. The delay leaves the first second to the prediction (a target that re-emerges
+    where expected): sweeping from the start cost the distractor maps 0.72 -> 0.66 (seeds
+    1000-4009, 120 episodes). With the delay: distractor maps 0.72 -> 0.73, occlusion maps (seeds
+    2000-2029, 90 episodes) 0.42 -> 0.46. ``amplitude_deg`` 0 = off."""
 
     amplitude_deg: float = 35.0
     period_s: float = 2.5
+    delay_s: float = 1.0
 
     def __post_init__(self) -> None:
-        if not (0.0 <= self.amplitude_deg < 90.0 and self.period_s > 0.0):
-            raise ValueError(f"LookScan needs 0 <= amplitude_deg < 90 and period_s > 0, got "
-                             f"{self.amplitude_deg!r}, {self.period_s!r}")
+        if not (0.0 <= self.amplitude_deg < 90.0 and self.period_s > 0.0 and self.delay_s >= 0.0):
+            raise ValueError(f"LookScan needs 0 <= amplitude_deg < 90, period_s > 0 and delay_s >= 0, got "
+                             f"{self.amplitude_deg!r}, {self.period_s!r}, {self.delay_s!r}")
 
     def angle(self, t_s: float) -> float:
         """Offset (rad, + = counter-clockwise, to the left) at ``t_s`` seconds."""
-        return math.radians(self.amplitude_deg) * math.sin(2.0 * math.pi * t_s / self.period_s)
+        if t_s < self.delay_s:
+            return 0.0
+        return math.radians(self.amplitude_deg) * math.sin(2.0 * math.pi * (t_s - self.delay_s) / self.period_s)
 
     def swing(self, point: np.ndarray, t_s: float) -> np.ndarray:
         """(2,) body-frame point (x forward, y left, m) rotated about the drone by ``angle(t_s)``."""

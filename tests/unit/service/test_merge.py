@@ -172,9 +172,10 @@ def test_the_merge_sweeps_the_look_at_point_like_the_lock_step_hook():
         m = CommandMerger(MergeConfig(), FollowController(), PathFollower(), scan=LookScan(amp))
         m.on_plan(PlannedPath(plan_id=2, waypoints=[(0.05, 0.0)], look_at=(3.0, 0.0), frame_seq=1))  # ahead
         yaw[amp] = []
-        for k in range(1, 21):                                          # 35 FPS frames, all in PLAN
+        for k in range(1, 71):                                          # 2 s of 35 FPS frames, all in PLAN
             m.on_frame(k, k / 35)
             m.on_track(_state(k, phase="plan", box=(80.0, 66.0, 20.0, 60.0)))  # predicted straight ahead
             yaw[amp].append(m.command(k / 35 + 0.001).action[3])
     assert max(abs(y) for y in yaw[0.0]) < 1e-9                        # facing it already: no turn
-    assert min(yaw[35.0]) < -0.1                                        # swept: it turns left first
+    assert max(abs(y) for y in yaw[35.0][:34]) < 1e-9                   # the sweep waits 1 s ...
+    assert min(yaw[35.0]) < -0.1                                        # ... then turns left first
