@@ -166,9 +166,7 @@ class LookScan:
     def swing(self, point: np.ndarray, t_s: float) -> np.ndarray:
         """(2,) body-frame point (x forward, y left, m) rotated about the drone by ``angle(t_s)``."""
         p = np.asarray(point, dtype=np.float64).reshape(2)
-        if self.amplitude_deg == 0.0:
-            return p
-        a = self.angle(t_s)
+        a = self.angle(t_s)   # 0 before the delay or with amplitude 0: the point unchanged
         c, s = math.cos(a), math.sin(a)
         return np.array([c * p[0] - s * p[1], s * p[0] + c * p[1]])
 
