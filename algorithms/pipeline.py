@@ -28,7 +28,8 @@ its box extended to the person's aspect (``amodal_features``); a match re-initia
 tracker and Kalman (reset on re-acquisition).
 See algorithms/README.md for where and why this goes beyond the paper.
 Actions: TRACK and PREDICT follow the (filtered / predicted) box with the PID;
-PLAN calls ``planner(image, normalized predicted box)``; without a planner, or
+PLAN calls ``planner(image, normalized predicted box)`` (plus ``dt=`` and the box to plan on,
+``plan_box=``, for a hook that declares ``accepts_dt`` / ``accepts_plan_box``); without a planner, or
 when it returns None, the drone keeps following the world-frame prediction
 (``lost_pursuit``) or, without one, flies a bounded distance toward where the predicted
 box puts the target (``lost_approach_speed``), then hovers and yaws toward it.
@@ -133,6 +134,13 @@ class PipelineConfig:
     # kalman.mode "none"; its measurement noise is confidence-aware only in "confidence" mode.
     ground_coast: bool = True
     ground_from_instance: bool = True  # ... measured from the associated instance box when there is one
+    # The planner is conditioned on the box of a person standing plan_box_lead of the way from
+    # the last sighting to the world-frame prediction (0: where the target vanished, 1: the
+    # prediction itself; the controller, the re-detection and the faced point keep the
+    # prediction). The planner was trained on targets just behind the occluder's edge, and a
+    # walker mostly turns round the corner it vanished at while the constant-velocity
+    # prediction runs on into open space (see algorithms/README.md, seventh round).
+    plan_box_lead: float = 0.5
     ground: GroundConfig = field(default_factory=GroundConfig)
     ema: EMAConfig = field(default_factory=EMAConfig)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
@@ -157,6 +165,8 @@ class PipelineConfig:
             raise ValueError(f"PipelineConfig.snap_min_iou must be in [0, 1], got {self.snap_min_iou}")
         if not 0.0 <= self.camera_hfov_deg < 180.0:
             raise ValueError(f"PipelineConfig.camera_hfov_deg must be in [0, 180), got {self.camera_hfov_deg}")
+        if not 0.0 <= self.plan_box_lead <= 1.0:
+            raise ValueError(f"PipelineConfig.plan_box_lead must be in [0, 1], got {self.plan_box_lead}")
         if not self.coast_velocity_tau_s > 0.0:
             raise ValueError(f"PipelineConfig.coast_velocity_tau_s must be > 0, got {self.coast_velocity_tau_s}")
         if not (self.lost_approach_speed >= 0.0 and self.nominal_distance_m > 0.0 and self.max_approach_m >= 0.0):
@@ -427,6 +437,8 @@ class StepResult:
     ema: UpdateDecision | None = None
     n_candidates: int = 0
     snapped: bool = False          # the tracker was re-initialised on a matched candidate (drift)
+    plan_box: np.ndarray | None = None  # PREDICT/PLAN with world-frame coasting: the box the planner
+    #                                     is conditioned on (PipelineConfig.plan_box_lead), else None
 
 
 class OAVATPipeline:
@@ -708,21 +720,22 @@ class OAVATPipeline:
                     ground.clear()
         if phase == Phase.PLAN and self.state.phase != Phase.PLAN and hasattr(self.planner, "reset"):
             self.planner.reset()   # PLAN ended (re-acquired / gave up): the next PLAN plans afresh
-        predicted_box = self.tracking.kalman.box
+        predicted_box, plan_box = self.tracking.kalman.box, None
         if self.state.phase in (Phase.PREDICT, Phase.PLAN) and ground is not None and ground.initialized:
             predicted_box = ground.box(self.odometry, self.aspect)
+            plan_box = ground.box(self.odometry, self.aspect, ground.toward_prediction(cfg.plan_box_lead))
         if self.state.phase != Phase.PLAN:
             self._approach_left = None
-        action = self._act(image_rgb, box_out, predicted_box, dt)
+        action = self._act(image_rgb, box_out, predicted_box, dt, plan_box)
         self._last_action = np.asarray(action, dtype=np.float64).copy()
         return StepResult(self.state.phase, box_out, conf, action, events, predicted_box, sim, ema,
-                          0 if det is None else len(det), snapped)
+                          0 if det is None else len(det), snapped, plan_box)
 
     def _act(self, image: np.ndarray, box: np.ndarray | None, predicted: np.ndarray | None,
-             dt: float) -> np.ndarray:
+             dt: float, plan_box: np.ndarray | None = None) -> np.ndarray:
         h, w = image.shape[:2]
         phase = self.state.phase
-        box, predicted = self.amodal(box), self.amodal(predicted)
+        box, predicted, plan_box = self.amodal(box), self.amodal(predicted), self.amodal(plan_box)
         if phase == Phase.TRACK and box is not None:
             return self.controller.act(box, (w, h), dt)
         if phase == Phase.PREDICT and predicted is not None:
@@ -730,8 +743,10 @@ class OAVATPipeline:
         if phase == Phase.PLAN and predicted is not None:
             if self.planner is not None:
                 nbox = normalize_box(predicted, w, h)
-                a = self.planner(image, nbox, dt=dt) if getattr(self.planner, "accepts_dt", False) \
-                    else self.planner(image, nbox)
+                kw: dict[str, Any] = {"dt": dt} if getattr(self.planner, "accepts_dt", False) else {}
+                if plan_box is not None and getattr(self.planner, "accepts_plan_box", False):
+                    kw["plan_box"] = normalize_box(plan_box, w, h)
+                a = self.planner(image, nbox, **kw)
                 if a is not None:
                     a = np.asarray(a, dtype=np.float64)
                     if a.shape != (4,) or not np.all(np.isfinite(a)):

@@ -92,12 +92,15 @@ class TrackState(_Base, tag="track"):
     `phase` is one of "detect", "track", "predict", "plan". `box` is the filtered box (None when
     no estimate exists); `kalman` the 8-D state [x, y, w, h, dx, dy, dw, dh] (px, px/s) used by
     the service to extrapolate the box to the present; `events` the phase transitions this step.
+    `plan_box` (predict / plan with world-frame coasting): the box the planner is conditioned on,
+    between the last sighting and the prediction `box` (None: plan on `box`).
     """
 
     phase: str
     frame_width: int
     frame_height: int
     box: Optional[Box] = None
+    plan_box: Optional[Box] = None
     confidence: float = 0.0
     kalman: Optional[tuple[float, ...]] = None
     lost_frames: int = 0

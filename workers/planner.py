@@ -1,7 +1,8 @@
 """Diffusion-planner worker: `python -m workers.planner`.
 
 Entered when the tracking worker reports the PLAN phase: plans a recovery path from the frame of
-that state and the Kalman-predicted box (normalised), DDIM with few steps; re-plans every
+that state and the box it carries to plan on (between the last sighting and the prediction;
+the predicted box when it sends none), normalised, DDIM with few steps; re-plans every
 `replan_every` lost frames (receding horizon) up to `max_plans` per loss (a plan tick whose
 straight line to the target the free-space critic predicts clear publishes status "direct"
 instead: nothing to plan around, the service pursues the predicted box), then publishes a
@@ -120,7 +121,11 @@ class PlannerLogic:
             return [self._msg("direct", f"line to the target predicted clear ({self.schedule.plans}/"
                               f"{self.schedule.max_plans})", st.frame_seq, now,
                               latency_ms=(time.perf_counter() - t0) * 1e3, look_at=target_ground_point(box_norm))]
-        path = self.planner.plan(pixels, box_norm, seed=self._plan_id)
+        # conditioned on the box between the last sighting and the prediction when the tracking
+        # worker sends one (PipelineConfig.plan_box_lead); the faced point stays the prediction
+        plan_on = box_norm if st.plan_box is None else \
+            np.array([st.plan_box[0] / w, st.plan_box[1] / h, st.plan_box[2] / w, st.plan_box[3] / h])
+        path = self.planner.plan(pixels, plan_on, seed=self._plan_id)
         latency = (time.perf_counter() - t0) * 1e3
         self._plan_id += 1
         return [self._msg("active", f"plan {self.schedule.plans}/{self.schedule.max_plans}", st.frame_seq, now,

@@ -121,6 +121,7 @@ class TrackingLogic:
         # what the controller and the planner should see: amodal size; while coasting, the
         # pipeline's prediction (the world-frame one when that is on)
         box = self.pipeline.amodal(res.predicted_box if coasting else kf.box)
+        plan_box = self.pipeline.amodal(res.plan_box) if coasting else None
         # the image velocity the merge extrapolates with: the box filter's while tracking; none
         # for a coasting prediction (a projection of the ground filter, whose image motion is not
         # that filter's velocity)
@@ -129,7 +130,8 @@ class TrackingLogic:
         self._seq += 1
         return [(self._key_state, TrackState(
             phase=res.phase.value, frame_width=w, frame_height=h,
-            box=None if box is None else tuple(float(v) for v in box), confidence=float(res.confidence),
+            box=None if box is None else tuple(float(v) for v in box),
+            plan_box=None if plan_box is None else tuple(float(v) for v in plan_box), confidence=float(res.confidence),
             kalman=kalman, lost_frames=self.pipeline.state.lost_frames,
             events=[f"{e.src.value}->{e.dst.value}:{e.reason}" for e in res.events],
             latency_ms=(time.perf_counter() - t0) * 1e3, seq=self._seq, stamp=now, frame_seq=seq))]

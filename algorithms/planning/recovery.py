@@ -5,7 +5,8 @@
 (receding horizon), give up after `max_plans` plans in one loss and hover.
 
 `RecoveryController` is the pipeline's planner hook for lock-step runs (`OAVATPipeline(...,
-planner=hook)`): `hook(image, box_norm, dt) -> action`, plans with a `Planner` and follows the
+planner=hook)`): `hook(image, box_norm, dt, plan_box) -> action`, plans with a `Planner` (on
+`plan_box`, the pipeline's box between the last sighting and the prediction) and follows the
 path with the pure-pursuit `PathFollower`, integrating its own commands over the frame's `dt`.
 The pipeline calls `reset()` when the PLAN phase ends, so a new loss starts a new schedule.
 """
@@ -58,7 +59,8 @@ class PlanSchedule:
 class RecoveryController:
     """Planner + path follower as one lock-step hook. Blocking: a plan costs ~10-40 ms (CPU)."""
 
-    accepts_dt = True  # the pipeline passes the frame's dt
+    accepts_dt = True        # the pipeline passes the frame's dt ...
+    accepts_plan_box = True  # ... and the box to condition the planner on (PipelineConfig.plan_box_lead)
 
     def __init__(self, planner: Planner, dt: float = 0.1, schedule: Optional[PlanSchedule] = None,
                  follower: Optional[FollowerConfig] = None, seed: int = 0, face_target: bool = True,
@@ -102,7 +104,13 @@ class RecoveryController:
         self.direct_plans = 0
         self._t = 0.0
 
-    def __call__(self, image_rgb: np.ndarray, box_norm: np.ndarray, dt: Optional[float] = None) -> Optional[np.ndarray]:
+    def __call__(self, image_rgb: np.ndarray, box_norm: np.ndarray, dt: Optional[float] = None,
+                 plan_box: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
+        """One PLAN frame -> (4,) action, or None (the caller pursues the prediction).
+
+        box_norm: (4,) normalised predicted box: the faced point and the direct-line check;
+        plan_box: (4,) normalised box the planner is conditioned on (default ``box_norm``);
+        dt: seconds since the previous frame (default the constructor's)."""
         decision = self.schedule.tick()
         if decision == "plan" and self.direct_when_clear and \
                 direct_line_clear(self.planner, image_rgb, box_norm, self.standoff_m, self.camera):
@@ -112,7 +120,7 @@ class RecoveryController:
             return None
         if decision == "plan":
             self._seed += 1
-            path = self.planner.plan(image_rgb, box_norm, seed=self._seed)
+            path = self.planner.plan(image_rgb, box_norm if plan_box is None else plan_box, seed=self._seed)
             self.follower.reset(path.waypoints, look_at=self.look_at(box_norm) if self.face_target else None)
             self.last_path, self._active = path, True
             self.plans_made += 1

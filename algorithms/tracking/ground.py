@@ -22,7 +22,9 @@ module filters *where on the ground* the target is:
   lateral_noise_frac * range``; ``linear`` mode drops the confidence term (the linear-KF ablation).
   While coasting the velocity decays with ``velocity_tau_s`` (people stop and turn), and
   :meth:`GroundTracker.box` projects the prediction back into the image: the predicted box the
-  controller follows, re-detection searches around, and the planner is conditioned on.
+  controller follows and re-detection searches around. The planner is conditioned on a point
+  between the last sighting and that prediction (:meth:`GroundTracker.toward_prediction`; see
+  ``PipelineConfig.plan_box_lead``).
 
 All calls are pure CPU, non-blocking, microseconds.
 """
@@ -151,6 +153,19 @@ class GroundTracker:
         """(2,) m/s in the odometry frame, or None."""
         return None if self._kf is None else self._kf.x[2:, 0].copy()
 
+    @property
+    def last_seen(self) -> np.ndarray | None:
+        """(2,) odometry-frame metres of the last measured ground point, or None."""
+        return None if self._seen is None else self._seen.copy()
+
+    def toward_prediction(self, lead: float) -> np.ndarray | None:
+        """(2,) odometry-frame metres ``lead`` of the way from the last sighting to the
+        prediction (0: where the target was last seen, 1: the prediction); None if not started."""
+        if self._kf is None:
+            return None
+        pos = self._kf.x[:2, 0]
+        return pos.copy() if self._seen is None else self._seen + float(lead) * (pos - self._seen)
+
     def clear(self) -> None:
         self._kf, self._seen, self._since_s = None, None, 0.0
 
@@ -234,14 +249,15 @@ class GroundTracker:
         if coasting:
             self._kf.x[2:, 0] *= math.exp(-dt / self.config.velocity_tau_s)
 
-    def box(self, odom: Odometry, aspect: float) -> np.ndarray | None:
+    def box(self, odom: Odometry, aspect: float, point: np.ndarray | None = None) -> np.ndarray | None:
         """The predicted person as a box [cx, cy, w, h] px in the current image (w = aspect * h),
-        or None if not started. A point beside or behind the drone is moved to a bearing of at
+        or None if not started; ``point`` (2,) odometry-frame metres: draw a person standing
+        there instead of at the prediction. A point beside or behind the drone is moved to a bearing of at
         most ``config.max_bearing_deg`` (same range, min 0.5 m), so its box lies off the image on that
         side: the follow controller then turns toward it at full rate."""
         if self._kf is None:
             return None
-        p = odom.to_body(self._kf.x[:2, 0])
+        p = odom.to_body(self._kf.x[:2, 0] if point is None else np.asarray(point, dtype=np.float64))
         bearing = math.atan2(p[1], p[0])
         limit = math.radians(self.config.max_bearing_deg)
         if abs(bearing) > limit or p[0] < 0.5:

@@ -145,3 +145,30 @@ def test_a_look_alike_farther_than_the_target_could_have_walked_is_not_reachable
     assert g.reachable(beside, odom, 2.0)
     g.clear()
     assert g.reachable(beside, odom, 0.1)
+
+
+def test_the_planner_point_lies_between_the_last_sighting_and_the_prediction():
+    cam = camera_from_hfov(160, 120, 70.2)
+    g = GroundTracker(cam, GroundConfig(velocity_tau_s=1e9))
+    odom = Odometry()
+    assert g.last_seen is None and g.toward_prediction(0.5) is None
+    f = cam.focal_px
+    for k in range(21):                      # walking left (+y) at 1 m/s, 3 m ahead
+        g.predict(0.1)
+        h = f * 1.71 / 3.0
+        g.update(np.array([80 - f * 0.1 * k / 3.0, 60.0, 0.35 * h, h]), 1.0, odom)
+    seen = g.last_seen
+    assert seen == pytest.approx([3.0, 2.0], abs=0.1)
+    for _ in range(10):                      # hidden for 1 s: the prediction walks on ~1 m
+        g.predict(0.1, coasting=True)
+    pred = g.position
+    assert pred[1] - seen[1] > 0.7
+    assert g.toward_prediction(0.0) == pytest.approx(seen)
+    assert g.toward_prediction(1.0) == pytest.approx(pred)
+    assert g.toward_prediction(0.5) == pytest.approx(0.5 * (seen + pred))
+    # the box of a person standing at a given point: the last sighting is drawn right of the prediction
+    b_seen, b_pred = g.box(odom, 0.35, seen), g.box(odom, 0.35)
+    assert b_seen[0] > b_pred[0] + 10 and b_seen[3] == pytest.approx(f * 1.71 / seen[0], rel=1e-6)
+    assert g.box(odom, 0.35, pred) == pytest.approx(b_pred)
+    g.last_seen[0] = 99.0                    # a copy: the filter is not changed through it
+    assert g.last_seen == pytest.approx(seen)

@@ -254,6 +254,66 @@ def test_recovery_hook_plans_on_entering_plan_and_follows_with_the_frame_dt(occl
         assert not hook._active                                          # reset when PLAN ended
 
 
+def test_the_planner_is_conditioned_on_the_box_between_the_last_sighting_and_the_prediction(occl):
+    from algorithms.planning.planner import Path
+    from algorithms.planning.recovery import PlanSchedule, RecoveryController
+    from algorithms.types import normalize_box
+
+    class RecordingPlanner:
+        def __init__(self):
+            self.boxes = []
+
+        def plan(self, image, box_norm, seed=None):
+            self.boxes.append(np.asarray(box_norm).copy())
+            return Path(np.array([[float(k), 0.0] for k in range(1, 9)]))
+
+    got = {}
+    for lead in (0.0, 0.5, 1.0):
+        planner = RecordingPlanner()
+        hook = RecoveryController(planner, dt=0.1, schedule=PlanSchedule(replan_every=1000, max_plans=1),
+                                  direct_when_clear=False)
+        cfg = PipelineConfig(camera_hfov_deg=70.2, plan_box_lead=lead, state=StateMachineConfig(plan_after=5))
+        res = run(OAVATPipeline(cfg, proto_of(occl), SEG, DESC, planner=hook), occl)
+        first = next(r for r in res if r.phase == Phase.PLAN)   # the frame of the one plan
+        assert first.plan_box is not None and len(planner.boxes) == 1
+        h, w = occl.frames[0].shape[:2]
+        assert planner.boxes[0] == pytest.approx(normalize_box(first.plan_box, w, h))
+        if lead == 1.0:   # all the way: the prediction itself
+            assert first.plan_box == pytest.approx(first.predicted_box)
+        got[lead] = first.plan_box[0]
+        assert all(r.plan_box is None for r in res if r.phase == Phase.TRACK)
+    # same state at that frame (the lead acts only in PLAN): the box slides along the line from the
+    # last sighting to the prediction (the open-loop frames ignore our yaw, so which way is arbitrary)
+    assert (got[0.0] - got[0.5]) * (got[0.5] - got[1.0]) > 0 and abs(got[0.0] - got[1.0]) > 5
+    with pytest.raises(ValueError, match="plan_box_lead"):
+        PipelineConfig(plan_box_lead=1.5)
+
+
+def test_recovery_plans_on_the_plan_box_and_faces_the_predicted_box():
+    from algorithms.planning.planner import Path
+    from algorithms.planning.recovery import PlanSchedule, RecoveryController
+
+    class RecordingPlanner:
+        def __init__(self):
+            self.boxes = []
+
+        def plan(self, image, box_norm, seed=None):
+            self.boxes.append(np.asarray(box_norm).copy())
+            return Path(np.array([[0.5 * k, 0.0] for k in range(1, 9)]))
+
+    img = np.zeros((120, 160, 3), np.uint8)
+    predicted, plan_on = np.array([0.8, 0.55, 0.15, 0.5]), np.array([0.2, 0.55, 0.15, 0.5])
+    planner = RecordingPlanner()
+    hook = RecoveryController(planner, dt=0.1, schedule=PlanSchedule(replan_every=1000, max_plans=1),
+                              direct_when_clear=False)
+    a = hook(img, predicted, plan_box=plan_on)
+    assert planner.boxes[0] == pytest.approx(plan_on)
+    assert hook.look_at(predicted)[1] < 0 and a[3] > 0   # faces the prediction: right (-y), yaw_rate + = clockwise
+    hook.reset()
+    hook(img, predicted)   # no plan box: planned on the predicted box
+    assert planner.boxes[1] == pytest.approx(predicted)
+
+
 def test_motion_model_keeps_the_prediction_on_the_hidden_target(occl):
     """Predicted-box centre error while the wall hides the target (frames 50-69)."""
     proto, err = proto_of(occl), {}

@@ -107,6 +107,10 @@ def test_tracking_publishes_the_world_frame_prediction_while_the_target_is_hidde
     assert st.kalman is not None and st.kalman[4:] == (0.0, 0.0, 0.0, 0.0)  # no image velocity to extrapolate
     assert np.allclose(st.box, t.pipeline.amodal(t.pipeline.ground.box(t.pipeline.odometry, t.pipeline.aspect)))
     assert boxes[-1][0] < boxes[0][0] - 20   # the drone turned right: the hidden target drifts left in the image
+    pipe = t.pipeline   # the planner's box: halfway from the last sighting to the prediction (plan_box_lead)
+    g = pipe.ground
+    assert np.allclose(st.plan_box, pipe.amodal(g.box(pipe.odometry, pipe.aspect, g.toward_prediction(0.5))))
+    assert abs(st.plan_box[0] - st.box[0]) > 2, "the prediction walked on from the last sighting"
 
 
 def test_detections_with_features_of_another_size_are_refused():
@@ -175,3 +179,14 @@ def test_plan_schedule():
     assert s.tick() == "plan"
     with pytest.raises(ValueError):
         PlanSchedule(replan_every=0)
+
+
+def test_planner_plans_on_the_plan_box_and_faces_the_predicted_box():
+    p = PlannerLogic(StraightLinePlanner(), replan_every=3, max_plans=2).bind(KEYS)
+    img, _ = _scene(80)
+    st = TrackState(phase="plan", frame_width=W, frame_height=H, box=(130, 60, 16, 50), plan_box=(30, 60, 16, 50),
+                    frame_seq=1)
+    (_, msg), = p.step(st, {"frame": _frame(1, img)}, 0.1)
+    assert msg.status == "active"
+    assert msg.waypoints[-1][1] > 0.3, "planned toward the plan box, left of centre (+y)"
+    assert msg.look_at[1] < -0.3, "facing the predicted box, right of centre (-y)"
