@@ -222,19 +222,21 @@ def test_detect_every_skips_the_segmenter_in_track(occl):
     assert on_target(res, occl)[:45].mean() > 0.9
 
 
+class RecordingPlanner:
+    """A real Planner interface: records the boxes it is handed, plans ``step_m`` x 1..8 ahead."""
+
+    def __init__(self, step_m: float = 1.0):
+        self.boxes, self.step_m = [], step_m
+
+    def plan(self, image, box_norm, seed=None):
+        from algorithms.planning.planner import Path
+        self.boxes.append(np.asarray(box_norm).copy())
+        return Path(np.array([[self.step_m * k, 0.0] for k in range(1, 9)]))
+
+
 def test_recovery_hook_plans_on_entering_plan_and_follows_with_the_frame_dt(occl):
-    from algorithms.planning.planner import Path
     from algorithms.planning.recovery import PlanSchedule, RecoveryController
 
-    class RecordingPlanner:  # a real Planner interface; records what the pipeline hands it
-        def __init__(self):
-            self.boxes = []
-
-        def plan(self, image, box_norm, seed=None):
-            self.boxes.append(np.asarray(box_norm).copy())
-            return Path(np.array([[float(k), 0.0] for k in range(1, 9)]))
-
-    planner = RecordingPlanner()
     for face_target in (False, True):
         planner = RecordingPlanner()
         hook = RecoveryController(planner, dt=1.0, schedule=PlanSchedule(replan_every=1000, max_plans=3),
@@ -255,17 +257,8 @@ def test_recovery_hook_plans_on_entering_plan_and_follows_with_the_frame_dt(occl
 
 
 def test_the_planner_is_conditioned_on_the_box_between_the_last_sighting_and_the_prediction(occl):
-    from algorithms.planning.planner import Path
     from algorithms.planning.recovery import PlanSchedule, RecoveryController
     from algorithms.types import normalize_box
-
-    class RecordingPlanner:
-        def __init__(self):
-            self.boxes = []
-
-        def plan(self, image, box_norm, seed=None):
-            self.boxes.append(np.asarray(box_norm).copy())
-            return Path(np.array([[float(k), 0.0] for k in range(1, 9)]))
 
     got = {}
     for lead in (0.0, 0.5, 1.0):
@@ -290,20 +283,11 @@ def test_the_planner_is_conditioned_on_the_box_between_the_last_sighting_and_the
 
 
 def test_recovery_plans_on_the_plan_box_and_faces_the_predicted_box():
-    from algorithms.planning.planner import Path
     from algorithms.planning.recovery import PlanSchedule, RecoveryController
-
-    class RecordingPlanner:
-        def __init__(self):
-            self.boxes = []
-
-        def plan(self, image, box_norm, seed=None):
-            self.boxes.append(np.asarray(box_norm).copy())
-            return Path(np.array([[0.5 * k, 0.0] for k in range(1, 9)]))
 
     img = np.zeros((120, 160, 3), np.uint8)
     predicted, plan_on = np.array([0.8, 0.55, 0.15, 0.5]), np.array([0.2, 0.55, 0.15, 0.5])
-    planner = RecordingPlanner()
+    planner = RecordingPlanner(step_m=0.5)
     hook = RecoveryController(planner, dt=0.1, schedule=PlanSchedule(replan_every=1000, max_plans=1),
                               direct_when_clear=False)
     a = hook(img, predicted, plan_box=plan_on)
