@@ -15,10 +15,13 @@
     oavat-nobox      planner trained without the box condition (same critic)
     oavat-no-critic  the full planner without the free-space critic (plain medoid of the draws,
                      so never direct pursuit: it always plans)
+    oavat-true-box   diagnosis, not a tracker: the full pipeline whose planner is conditioned on
+                     the ground-truth amodal box (when the target is in front of the camera),
+                     what a perfect prediction would give the box condition
 
 A configuration whose parts do not exist yet (e.g. no planner checkpoint) is refused with
 `Unavailable`, never approximated. Each tracker is a policy: `reset(world, obs, info)`, then
-`act(obs, info) -> action (4,)`. Only `oracle` reads the ground truth in `info`.
+`act(obs, info) -> action (4,)`. Only `oracle` and `oavat-true-box` read the ground truth in `info`.
 """
 from __future__ import annotations
 
@@ -88,8 +91,9 @@ class _OAVAT:
     """The pipeline with ablation switches; `planner` is None (PID only) or a checkpoint variant."""
 
     def __init__(self, augment: bool = True, ema: str = "ema", kalman: str = "confidence",
-                 planner: Optional[str] = "full", critic: bool = True) -> None:
+                 planner: Optional[str] = "full", critic: bool = True, true_box: bool = False) -> None:
         self.augment, self.ema, self.kalman, self.planner_variant = augment, ema, kalman, planner
+        self.true_box = true_box and planner is not None
         self._planner_factory: Optional[Callable[[], Any]] = None
         if planner is not None:
             ckpt = planner_checkpoint(planner)
@@ -118,11 +122,33 @@ class _OAVAT:
                                   ema=dataclasses.replace(base.ema, mode=self.ema),
                                   kalman=dataclasses.replace(base.kalman, mode=self.kalman))
         self.hook = self._planner_factory(world.config.dt) if self._planner_factory else None
-        self.pipe = OAVATPipeline(cfg, proto, LabelImageSegmenter(), desc, planner=self.hook)
+        planner = _TrueBoxHook(self.hook) if self.true_box else self.hook
+        self.pipe = OAVATPipeline(cfg, proto, LabelImageSegmenter(), desc, planner=planner)
 
     def act(self, obs, info) -> np.ndarray:
+        if self.true_box:
+            b = info.get("amodal_box")
+            h, w = obs.rgb.shape[:2]
+            self.pipe.planner.truth = None if b is None else np.asarray(b, dtype=np.float64) / np.array([w, h, w, h])
         self.last = self.pipe.step(obs.rgb, obs.stamp, aux=obs.labels)   # the StepResult (bench --trace)
         return self.last.action
+
+
+class _TrueBoxHook:
+    """The recovery hook with its box condition replaced by ``truth`` (the ground-truth amodal box,
+    normalised; None: the pipeline's plan box). The faced point keeps the pipeline's prediction."""
+
+    accepts_dt = accepts_plan_box = True
+
+    def __init__(self, hook: Any) -> None:
+        self.hook, self.truth = hook, None
+
+    def reset(self) -> None:
+        self.hook.reset()
+
+    def __call__(self, image: np.ndarray, box_norm: np.ndarray, dt: Optional[float] = None,
+                 plan_box: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
+        return self.hook(image, box_norm, dt=dt, plan_box=plan_box if self.truth is None else self.truth)
 
 
 TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
@@ -138,6 +164,7 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
     "oavat-pid": ("no planner (PID only)", lambda: _OAVAT(planner=None)),
     "oavat-nobox": ("planner without the box condition", lambda: _OAVAT(planner="nobox")),
     "oavat-no-critic": ("planner without the free-space critic", lambda: _OAVAT(critic=False)),
+    "oavat-true-box": ("diagnosis: planner conditioned on the ground-truth box", lambda: _OAVAT(true_box=True)),
 }
 
 

@@ -1,0 +1,45 @@
+"""`oavat-true-box` (bench/trackers.py): the diagnosis that conditions the planner on the true box."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from algorithms.planning.planner import Path
+from algorithms.planning.recovery import PlanSchedule, RecoveryController
+from bench.trackers import TRACKERS, _TrueBoxHook, make_tracker
+
+
+class _Recording:
+    def __init__(self):
+        self.boxes = []
+
+    def plan(self, image, box_norm, seed=None):
+        self.boxes.append(np.asarray(box_norm).copy())
+        return Path(np.array([[0.5 * k, 0.0] for k in range(1, 9)]))
+
+
+def test_the_true_box_replaces_the_plan_box_and_the_faced_point_stays():
+    planner = _Recording()
+    inner = RecoveryController(planner, dt=0.1, schedule=PlanSchedule(replan_every=2, max_plans=3),
+                               direct_when_clear=False)
+    hook = _TrueBoxHook(inner)
+    img = np.zeros((120, 160, 3), np.uint8)
+    predicted, plan_box, truth = (np.array([0.8, 0.55, 0.15, 0.5]), np.array([0.6, 0.55, 0.15, 0.5]),
+                                  np.array([0.2, 0.5, 0.1, 0.4]))
+    hook.truth = truth
+    a = hook(img, predicted, dt=0.1, plan_box=plan_box)
+    assert planner.boxes[-1] == pytest.approx(truth)
+    assert a[3] > 0, "still turning toward the prediction (right), not the true box"
+    hook(img, predicted, dt=0.1, plan_box=plan_box)
+    hook.truth = None                               # target behind the camera: the pipeline's plan box
+    hook(img, predicted, dt=0.1, plan_box=plan_box)
+    assert planner.boxes[-1] == pytest.approx(plan_box)
+    hook.reset()
+    assert not inner._active and inner.schedule.plans == 0
+
+
+def test_the_diagnosis_is_a_named_tracker_with_a_planner():
+    assert "oavat-true-box" in TRACKERS
+    pol = make_tracker("oavat-true-box")
+    assert pol.true_box and pol.planner_variant == "full"
+    assert not make_tracker("oavat").true_box and not make_tracker("oavat-pid").true_box
