@@ -15,6 +15,9 @@
     oavat-nobox      planner trained without the box condition (same critic)
     oavat-no-critic  the full planner without the free-space critic (plain medoid of the draws,
                      so never direct pursuit: it always plans)
+    oavat-plan-on-prediction  the planner conditioned on the world-frame prediction itself
+                     (plan_box_lead 1.0, the paper's choice and session 6's default) rather than
+                     on the point halfway back to the last sighting
     oavat-true-box   diagnosis, not a tracker: the full pipeline whose planner is conditioned on
                      the ground-truth amodal box (when the target is in front of the camera),
                      what a perfect prediction would give the box condition
@@ -91,8 +94,10 @@ class _OAVAT:
     """The pipeline with ablation switches; `planner` is None (PID only) or a checkpoint variant."""
 
     def __init__(self, augment: bool = True, ema: str = "ema", kalman: str = "confidence",
-                 planner: Optional[str] = "full", critic: bool = True, true_box: bool = False) -> None:
+                 planner: Optional[str] = "full", critic: bool = True, true_box: bool = False,
+                 plan_box_lead: Optional[float] = None) -> None:
         self.augment, self.ema, self.kalman, self.planner_variant = augment, ema, kalman, planner
+        self.plan_box_lead = plan_box_lead   # None: PipelineConfig's default
         self.true_box = true_box and planner is not None
         self._planner_factory: Optional[Callable[[], Any]] = None
         if planner is not None:
@@ -121,6 +126,8 @@ class _OAVAT:
         cfg = dataclasses.replace(base, augment=self.augment, camera_hfov_deg=hfov,
                                   ema=dataclasses.replace(base.ema, mode=self.ema),
                                   kalman=dataclasses.replace(base.kalman, mode=self.kalman))
+        if self.plan_box_lead is not None:
+            cfg = dataclasses.replace(cfg, plan_box_lead=self.plan_box_lead)
         self.hook = self._planner_factory(world.config.dt) if self._planner_factory else None
         planner = _TrueBoxHook(self.hook) if self.true_box else self.hook
         self.pipe = OAVATPipeline(cfg, proto, LabelImageSegmenter(), desc, planner=planner)
@@ -164,6 +171,8 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
     "oavat-pid": ("no planner (PID only)", lambda: _OAVAT(planner=None)),
     "oavat-nobox": ("planner without the box condition", lambda: _OAVAT(planner="nobox")),
     "oavat-no-critic": ("planner without the free-space critic", lambda: _OAVAT(critic=False)),
+    "oavat-plan-on-prediction": ("planner conditioned on the prediction itself (plan_box_lead 1)",
+                                 lambda: _OAVAT(plan_box_lead=1.0)),
     "oavat-true-box": ("diagnosis: planner conditioned on the ground-truth box", lambda: _OAVAT(true_box=True)),
 }
 

@@ -164,7 +164,9 @@ class GroundTracker:
         if self._kf is None:
             return None
         pos = self._kf.x[:2, 0]
-        return pos.copy() if self._seen is None else self._seen + float(lead) * (pos - self._seen)
+        if self._seen is None or lead >= 1.0:   # exactly the prediction (seen + (pos - seen) can differ by an ulp)
+            return pos.copy()
+        return self._seen + float(lead) * (pos - self._seen)
 
     def clear(self) -> None:
         self._kf, self._seen, self._since_s = None, None, 0.0

@@ -1,4 +1,4 @@
-"""`oavat-true-box` (bench/trackers.py): the diagnosis that conditions the planner on the true box."""
+"""`oavat-true-box` and `oavat-plan-on-prediction` (bench/trackers.py): what the planner is conditioned on."""
 from __future__ import annotations
 
 import numpy as np
@@ -43,3 +43,8 @@ def test_the_diagnosis_is_a_named_tracker_with_a_planner():
     pol = make_tracker("oavat-true-box")
     assert pol.true_box and pol.planner_variant == "full"
     assert not make_tracker("oavat").true_box and not make_tracker("oavat-pid").true_box
+
+
+def test_planning_on_the_prediction_is_a_named_configuration():
+    assert make_tracker("oavat-plan-on-prediction").plan_box_lead == 1.0
+    assert make_tracker("oavat").plan_box_lead is None   # the pipeline's default (0.5)
