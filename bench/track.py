@@ -107,9 +107,9 @@ def _predicted_world(policy, start: tuple) -> tuple[float, float]:
     ground = getattr(getattr(policy, "pipe", None), "ground", None)
     if ground is None or not ground.initialized:
         return (math.nan, math.nan)
-    p = ground.position
-    c, s = math.cos(start[3]), math.sin(start[3])
-    return (round(start[0] + c * p[0] - s * p[1], 3), round(start[1] + s * p[0] + c * p[1], 3))
+    from algorithms.planning.geometry import body_to_world
+    x, y = body_to_world(ground.position, (start[0], start[1], start[3]))[0]   # start: (x, y, z, yaw)
+    return (round(float(x), 3), round(float(y), 3))
 
 
 def run_episode(tracker: str, map_name: str, episode: int, seed: int, max_steps: int,

@@ -134,9 +134,10 @@ class _OAVAT:
 
     def act(self, obs, info) -> np.ndarray:
         if self.true_box:
+            from algorithms.types import normalize_box
             b = info.get("amodal_box")
             h, w = obs.rgb.shape[:2]
-            self.pipe.planner.truth = None if b is None else np.asarray(b, dtype=np.float64) / np.array([w, h, w, h])
+            self.pipe.planner.truth = None if b is None else normalize_box(b, w, h)
         self.last = self.pipe.step(obs.rgb, obs.stamp, aux=obs.labels)   # the StepResult (bench --trace)
         return self.last.action
 

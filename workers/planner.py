@@ -23,6 +23,7 @@ import numpy as np
 
 from algorithms.planning.planner import DiffusionPlanner, StraightLinePlanner
 from algorithms.planning.recovery import PlanSchedule, direct_line_clear, target_ground_point
+from algorithms.types import normalize_box
 from protocol import FrameDecoder, Keys, MessageDecoder, PlannedPath, TrackState
 from workers.runtime import Input, Output, worker_main
 
@@ -114,7 +115,7 @@ class PlannerLogic:
         if decision != "plan":
             return []
         h, w = pixels.shape[:2]
-        box_norm = np.array([st.box[0] / w, st.box[1] / h, st.box[2] / w, st.box[3] / h])
+        box_norm = normalize_box(st.box, w, h)
         t0 = time.perf_counter()
         if self.direct_when_clear and direct_line_clear(self.planner, pixels, box_norm):
             self._plan_id += 1
@@ -123,8 +124,7 @@ class PlannerLogic:
                               latency_ms=(time.perf_counter() - t0) * 1e3, look_at=target_ground_point(box_norm))]
         # conditioned on the box between the last sighting and the prediction when the tracking
         # worker sends one (PipelineConfig.plan_box_lead); the faced point stays the prediction
-        plan_on = box_norm if st.plan_box is None else \
-            np.array([st.plan_box[0] / w, st.plan_box[1] / h, st.plan_box[2] / w, st.plan_box[3] / h])
+        plan_on = box_norm if st.plan_box is None else normalize_box(st.plan_box, w, h)
         path = self.planner.plan(pixels, plan_on, seed=self._plan_id)
         latency = (time.perf_counter() - t0) * 1e3
         self._plan_id += 1
