@@ -228,13 +228,27 @@ class TrajectoryDiffusion(nn.Module):
     def loss(self, images: torch.Tensor, boxes: torch.Tensor | None, traj_m: torch.Tensor,
              generator: torch.Generator | None = None) -> torch.Tensor:
         """Epsilon-prediction MSE (paper Eq. 8). traj_m (B, T, 2) body-frame metres."""
+        return self.loss_terms(images, boxes, traj_m, generator)[0]
+
+    def loss_terms(self, images: torch.Tensor, boxes: torch.Tensor | None, traj_m: torch.Tensor,
+                   generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(epsilon MSE, predicted clean trajectory (B, T, 2) metres, signal level alpha-bar_k (B,)).
+
+        The clean trajectory is the one the predicted noise implies,
+        (A^k - sqrt(1 - abar_k) eps) / sqrt(abar_k), differentiable in the network's output, for
+        training-time penalties on the path itself (``bench.planner.clearance``).
+        """
         if traj_m.ndim != 3 or traj_m.shape[1:] != (self.config.horizon, 2):
             raise ValueError(f"traj_m must be (B, {self.config.horizon}, 2), got {tuple(traj_m.shape)}")
         x0 = traj_m.float() / self.config.traj_scale_m
         noise = torch.randn(x0.shape, generator=generator, device=x0.device)
         t = torch.randint(0, self.config.num_train_timesteps, (x0.shape[0],), generator=generator, device=x0.device)
         noisy = self.train_scheduler.add_noise(x0, noise, t)
-        return F.mse_loss(self(noisy, t, self.encode(images, boxes)), noise)
+        eps = self(noisy, t, self.encode(images, boxes))
+        abar = self.train_scheduler.alphas_cumprod.to(x0.device)[t].float()
+        a = abar.view(-1, 1, 1)
+        x0_hat = (noisy - (1.0 - a).sqrt() * eps) / a.sqrt()
+        return F.mse_loss(eps, noise), x0_hat * self.config.traj_scale_m, abar
 
     # -- inference
     @torch.no_grad()

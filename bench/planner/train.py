@@ -4,7 +4,11 @@ AdamW, linear warm-up then cosine decay (per optimizer step), EMA of the weights
 validation and stored as the inference weights), fixed index-based validation split, checkpoints
 (``last.pt`` resumable each epoch, ``best.pt`` by validation loss), ``history.json`` and ``loss.png``.
 Random horizontal flips (image, box cx -> 1 - cx, trajectory y -> -y) double the data: the task is
-mirror-symmetric. Blocking and CPU bound; ``threads`` caps torch's intra-op threads.
+mirror-symmetric. With ``clearance_weight`` > 0 the loss adds that weight times the mean, over
+the batch, of alpha-bar_k times the clean trajectory's clearance penalty (``bench.planner.clearance``:
+metres by which the path, read from the predicted noise, comes nearer an obstacle than
+``clearance_margin_m``); the signal level alpha-bar_k keeps it off the steps where the network can
+only guess. Blocking and CPU bound; ``threads`` caps torch's intra-op threads.
 
 CLI: ``python -m bench.planner.train --data DIR --out DIR [--nobox] [--epochs N] [--resume]``.
 """
@@ -26,7 +30,8 @@ import torch
 
 from algorithms.planning.checkpoint import read_checkpoint, save_checkpoint
 from algorithms.planning.model import PlannerModelConfig, TrajectoryDiffusion, count_parameters
-from bench.planner.dataset import load_arrays
+from bench.planner.clearance import ClearanceField, clearance_penalty, distance_fields
+from bench.planner.dataset import load_arrays, read_manifest
 
 log = logging.getLogger(__name__)
 
@@ -47,6 +52,9 @@ class TrainConfig:
         train_limit / val_limit: use at most this many samples (None = all); for smoke runs.
         threads: torch intra-op threads. seed: shuffling, noise. log_every: steps between progress lines.
         resume: continue from ``out/last.pt`` when present.
+        clearance_weight: weight of the clearance penalty (0 = the plain epsilon-MSE).
+        clearance_margin_m: the penalty's margin (None = the data set expert's drone radius plus
+            clearance, 0.3 m for the shipped data).
     """
 
     data: str
@@ -67,6 +75,8 @@ class TrainConfig:
     log_every: int = 50
     val_every: int = 1
     resume: bool = False
+    clearance_weight: float = 0.0
+    clearance_margin_m: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "threads", "log_every", "val_every"):
@@ -79,6 +89,10 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.warmup_steps < 0:
             raise ValueError(f"TrainConfig.warmup_steps must be >= 0, got {self.warmup_steps}")
+        if not self.clearance_weight >= 0:
+            raise ValueError(f"TrainConfig.clearance_weight must be >= 0, got {self.clearance_weight}")
+        if self.clearance_margin_m is not None and not self.clearance_margin_m > 0:
+            raise ValueError(f"TrainConfig.clearance_margin_m must be > 0, got {self.clearance_margin_m}")
 
 
 class EMA:
@@ -131,6 +145,21 @@ def _batch(arrays: dict[str, np.ndarray], idx: np.ndarray, flip: np.ndarray | No
     return torch.from_numpy(np.ascontiguousarray(img)), torch.from_numpy(box), torch.from_numpy(traj)
 
 
+def _fields(arrays: dict[str, np.ndarray], idx: np.ndarray, flip: np.ndarray | None) -> torch.Tensor:
+    """(B, rows, cols) float32 distance fields of a batch, mirrored (columns reversed) where flipped."""
+    f = arrays["clearance"][idx].astype(np.float32)
+    if flip is not None and flip.any():
+        f[flip] = f[flip][:, :, ::-1]
+    return torch.from_numpy(np.ascontiguousarray(f))
+
+
+def _add_fields(arrays: dict[str, np.ndarray], resolution: float, field: ClearanceField) -> dict[str, np.ndarray]:
+    """Replace the world grids of a loaded split by their body-frame distance fields (``clearance``)."""
+    out = {k: v for k, v in arrays.items() if k not in ("grid", "grid_origin", "tracker_pose")}
+    out["clearance"] = distance_fields(arrays, resolution, field)
+    return out
+
+
 @torch.no_grad()
 def validation_loss(model: TrajectoryDiffusion, arrays: dict[str, np.ndarray], batch_size: int = 128, seed: int = 1234) -> float:
     """Mean epsilon-MSE over ``arrays`` with fixed noise (comparable across calls)."""
@@ -159,17 +188,43 @@ def validation_ade(model: TrajectoryDiffusion, arrays: dict[str, np.ndarray], li
     return float(torch.linalg.norm(pred - traj, dim=-1).mean())
 
 
+@torch.no_grad()
+def validation_clearance(model: TrajectoryDiffusion, arrays: dict[str, np.ndarray], field: ClearanceField,
+                         margin_m: float, limit: int = 256, seed: int = 0) -> float:
+    """Mean clearance penalty (m) of DDIM samples on the first ``limit`` samples (needs ``clearance``)."""
+    model.eval()
+    idx = np.arange(min(limit, len(arrays["index"])))
+    if len(idx) == 0:
+        return float("nan")
+    img, box, _ = _batch(arrays, idx, None)
+    pred = model.sample(img, box if model.config.use_box else None, generator=torch.Generator().manual_seed(seed))
+    model.train()
+    return float(clearance_penalty(pred, _fields(arrays, idx, None), field, margin_m).mean())
+
+
 def train(cfg: TrainConfig, progress: Callable[[str], None] = print) -> dict[str, Any]:
     """Run training; returns the history dict (also in ``out/history.json``)."""
     torch.set_num_threads(cfg.threads)
     out = FsPath(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    tr = load_arrays(cfg.data, "train")
-    va = load_arrays(cfg.data, "val")
+    clear = cfg.clearance_weight > 0
+    fields = ("image", "box", "traj", "index") + (("grid", "grid_origin", "tracker_pose") if clear else ())
+    tr = load_arrays(cfg.data, "train", fields)
+    va = load_arrays(cfg.data, "val", fields)
     if cfg.train_limit is not None:
         tr = {k: v[: cfg.train_limit] for k, v in tr.items()}
     if cfg.val_limit is not None:
         va = {k: v[: cfg.val_limit] for k, v in va.items()}
+    field, margin = ClearanceField(), cfg.clearance_margin_m
+    if clear:
+        man = read_manifest(cfg.data)
+        expert = man["config"]["expert"]
+        margin = margin if margin is not None else float(expert["drone_radius_m"]) + float(expert["clearance_m"])
+        t0 = time.monotonic()
+        tr = _add_fields(tr, float(man["grid"]["resolution"]), field)
+        va = _add_fields(va, float(man["grid"]["resolution"]), field)
+        progress(f"train: clearance fields {field.shape} in {time.monotonic() - t0:.0f} s, margin {margin:.2f} m, "
+                 f"weight {cfg.clearance_weight:g}")
     n = len(tr["index"])
     if n == 0:
         raise ValueError(f"no training samples in {cfg.data!r}")
@@ -185,7 +240,8 @@ def train(cfg: TrainConfig, progress: Callable[[str], None] = print) -> dict[str
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lr_lambda(min(cfg.warmup_steps, total // 10 + 1), total))
     ema = EMA(model, cfg.ema_decay)
     history: dict[str, Any] = {"config": {**asdict(cfg), "model": cfg.model.to_dict()}, "step": [], "loss": [],
-                               "val_step": [], "val_loss": [], "val_ade": [], "epoch_seconds": []}
+                               "clearance": [], "val_step": [], "val_loss": [], "val_ade": [], "val_clearance": [],
+                               "epoch_seconds": []}
     step, start_epoch, best = 0, 0, math.inf
     last = out / "last.pt"
     if cfg.resume and last.exists():
@@ -197,11 +253,13 @@ def train(cfg: TrainConfig, progress: Callable[[str], None] = print) -> dict[str
         ema.load_state_dict(ts["ema"])
         step, start_epoch, best = int(ts["step"]), int(ts["epoch"]) + 1, float(ts["best"])
         history = json.loads(ts["history_json"])
+        for key in ("clearance", "val_clearance"):
+            history.setdefault(key, [])
         progress(f"train: resumed from {last} at epoch {start_epoch}, step {step}")
     progress(f"train: {n} train / {len(va['index'])} val samples, {count_parameters(model) / 1e6:.2f} M params, "
              f"use_box={cfg.model.use_box}, {total} steps planned")
     t_start = time.monotonic()
-    run_loss = None
+    run_loss, run_clear = None, 0.0
     for epoch in range(start_epoch, n_epochs):
         if step >= total:
             break
@@ -214,8 +272,14 @@ def train(cfg: TrainConfig, progress: Callable[[str], None] = print) -> dict[str
                 break
             idx = order[b * cfg.batch_size:(b + 1) * cfg.batch_size] if n >= cfg.batch_size else order
             flip = rng.random(len(idx)) < 0.5 if cfg.flip else None
-            img, box, traj = _batch(tr, np.sort(idx), flip)
-            loss = model.loss(img, box if cfg.model.use_box else None, traj)
+            idx = np.sort(idx)
+            img, box, traj = _batch(tr, idx, flip)
+            mse, x0_hat, abar = model.loss_terms(img, box if cfg.model.use_box else None, traj)
+            loss = mse
+            if clear:
+                pen = (abar * clearance_penalty(x0_hat, _fields(tr, idx, flip), field, margin)).mean()
+                loss = mse + cfg.clearance_weight * pen
+                run_clear = 0.95 * run_clear + 0.05 * pen.item() if step else pen.item()
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -223,13 +287,15 @@ def train(cfg: TrainConfig, progress: Callable[[str], None] = print) -> dict[str
             sched.step()
             ema.update(model)
             step += 1
-            lv = loss.item()
+            lv = mse.item()
             run_loss = lv if run_loss is None else 0.95 * run_loss + 0.05 * lv
             if step % cfg.log_every == 0 or step == total:
                 history["step"].append(step)
                 history["loss"].append(run_loss)
+                history["clearance"].append(run_clear)
                 el = time.monotonic() - t_start
-                progress(f"epoch {epoch + 1}/{n_epochs} step {step}/{total} loss {run_loss:.4f} "
+                extra = f" clearance {run_clear:.4f} m" if clear else ""
+                progress(f"epoch {epoch + 1}/{n_epochs} step {step}/{total} loss {run_loss:.4f}{extra} "
                          f"lr {sched.get_last_lr()[0]:.2e} {step * cfg.batch_size / max(el, 1e-9):.0f} samples/s")
         history["epoch_seconds"].append(time.monotonic() - t_ep)
         if (epoch + 1) % cfg.val_every and step < total:
@@ -239,10 +305,14 @@ def train(cfg: TrainConfig, progress: Callable[[str], None] = print) -> dict[str
         ema_model.load_state_dict(ema.shadow)
         vl = validation_loss(ema_model, va) if len(va["index"]) else float("nan")
         vade = validation_ade(ema_model, va) if len(va["index"]) else float("nan")
+        vclear = (validation_clearance(ema_model, va, field, margin) if clear and len(va["index"]) else float("nan"))
         history["val_step"].append(step)
         history["val_loss"].append(vl)
         history["val_ade"].append(vade)
-        progress(f"epoch {epoch + 1}: val loss {vl:.4f}  val ADE {vade:.3f} m  ({history['epoch_seconds'][-1]:.0f} s)")
+        history["val_clearance"].append(vclear)
+        extra = f"  val clearance {vclear:.4f} m" if clear else ""
+        progress(f"epoch {epoch + 1}: val loss {vl:.4f}  val ADE {vade:.3f} m{extra}  "
+                 f"({history['epoch_seconds'][-1]:.0f} s)")
         meta = {"data": str(cfg.data), "epoch": epoch + 1, "step": step, "val_loss": vl, "val_ade_m": vade}
         if vl < best or not math.isfinite(best):
             best = vl if math.isfinite(vl) else best
@@ -283,6 +353,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--down-dims", type=_ints, default=None, help="e.g. 64,128,256")
     ap.add_argument("--image-channels", type=_ints, default=None, help="e.g. 32,64,96,128")
     ap.add_argument("--ddim-steps", type=int, default=None, help="default DDIM steps stored in the checkpoint")
+    ap.add_argument("--clearance-weight", type=float, default=0.0,
+                    help="weight of the obstacle-clearance penalty on the predicted clean path (0 = off)")
+    ap.add_argument("--clearance-margin", type=float, default=None,
+                    help="the penalty's margin in metres (default: the expert's drone radius + clearance)")
     return ap
 
 
@@ -296,7 +370,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg = TrainConfig(data=args.data, out=args.out, model=mc, epochs=args.epochs, batch_size=args.batch_size,
                           lr=args.lr, max_steps=args.max_steps, threads=args.threads, seed=args.seed,
                           train_limit=args.train_limit, val_limit=args.val_limit, log_every=args.log_every,
-                          flip=not args.no_flip, resume=args.resume)
+                          flip=not args.no_flip, resume=args.resume, clearance_weight=args.clearance_weight,
+                          clearance_margin_m=args.clearance_margin)
     except ValueError as exc:
         print(f"oavat planner train: {exc}", file=sys.stderr)
         return 2

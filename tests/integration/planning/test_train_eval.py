@@ -23,6 +23,19 @@ def test_tiny_overfit_loss_falls(small_dataset, tmp_path):
     assert (tmp_path / "best.pt").exists() and (tmp_path / "loss.png").stat().st_size > 1000
 
 
+def test_training_with_the_clearance_penalty_logs_it_and_validates_it(small_dataset, tmp_path):
+    root, _ = small_dataset
+    cfg = TrainConfig(data=str(root), out=str(tmp_path), model=TINY, epochs=2, batch_size=8, train_limit=16, val_limit=4,
+                      log_every=1, threads=1, clearance_weight=5.0)
+    hist = train(cfg, progress=lambda s: None)
+    assert len(hist["clearance"]) == len(hist["loss"]) == 4
+    assert all(np.isfinite(v) and v >= 0 for v in hist["clearance"])
+    assert max(hist["clearance"]) > 0          # an untrained model's paths do run into obstacles
+    assert len(hist["val_clearance"]) == 2 and all(np.isfinite(hist["val_clearance"]))
+    assert hist["config"]["clearance_weight"] == 5.0
+    assert DiffusionPlanner.load(tmp_path / "best.pt").uses_box is True
+
+
 def test_resume_and_eval_json(small_dataset, tmp_path, capsys):
     root, _ = small_dataset
     common = dict(data=str(root), model=TINY, batch_size=8, train_limit=16, val_limit=4, log_every=1, threads=1)

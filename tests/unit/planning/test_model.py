@@ -25,6 +25,22 @@ def test_forward_and_sample_shapes():
     assert loss.ndim == 0 and loss.item() > 0
 
 
+def test_loss_terms_give_back_the_clean_trajectory_when_the_noise_is_predicted_exactly(monkeypatch):
+    m = TrajectoryDiffusion(PlannerModelConfig(**TINY))
+    img, box = _inputs()
+    traj = torch.randn(3, 8, 2)
+    scale = m.config.traj_scale_m
+    # the same draws loss_terms makes: the noise first, then the timesteps
+    g = torch.Generator().manual_seed(7)
+    noise = torch.randn((3, 8, 2), generator=g)
+    t = torch.randint(0, m.config.num_train_timesteps, (3,), generator=g)
+    monkeypatch.setattr(m, "forward", lambda noisy, steps, cond: noise)
+    mse, x0_hat, abar = m.loss_terms(img, box, traj, generator=torch.Generator().manual_seed(7))
+    assert mse.item() == 0.0
+    assert torch.allclose(x0_hat, traj, atol=1e-4 * scale / abar.min().sqrt().item())
+    assert torch.allclose(abar, m.train_scheduler.alphas_cumprod[t].float())
+
+
 def test_sampling_is_seeded():
     m = TrajectoryDiffusion(PlannerModelConfig(**TINY)).eval()
     img, box = _inputs(1)
