@@ -26,41 +26,24 @@ import torch
 from torch import nn
 
 from algorithms.planning.checkpoint import CheckpointError, load_blob
+from algorithms.planning.geometry import BodyGrid
 
 FORMAT = "oavat-freespace"
 VERSION = 1
 
 
 @dataclass(frozen=True)
-class FreeSpaceConfig:
-    """Grid extent (m), cell size (m), input image size (px) and CNN widths."""
+class FreeSpaceConfig(BodyGrid):
+    """Grid extent (m), cell size (m) (``BodyGrid``), input image size (px) and CNN widths."""
 
-    x_min: float = -0.5
-    x_max: float = 5.5
-    y_min: float = -3.0
-    y_max: float = 3.0
-    cell_m: float = 0.2
     image_width: int = 160
     image_height: int = 120
     channels: tuple[int, ...] = (16, 32, 64, 64)
     hidden: int = 256
 
     def __post_init__(self) -> None:
-        if not (self.x_max > self.x_min and self.y_max > self.y_min and self.cell_m > 0):
-            raise ValueError(f"bad grid extent/cell: {self}")
+        super().__post_init__()
         object.__setattr__(self, "channels", tuple(int(c) for c in self.channels))
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        """(rows along x, columns along y)."""
-        return (int(round((self.x_max - self.x_min) / self.cell_m)), int(round((self.y_max - self.y_min) / self.cell_m)))
-
-    def cell_centres(self) -> np.ndarray:
-        """(rows, cols, 2) body-frame (x, y) metres of every cell centre."""
-        nx, ny = self.shape
-        xs = self.x_min + (np.arange(nx) + 0.5) * self.cell_m
-        ys = self.y_min + (np.arange(ny) + 0.5) * self.cell_m
-        return np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1)
 
 
 class FreeSpaceNet(nn.Module):

@@ -6,7 +6,39 @@ All functions are pure numpy and never block.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+
+
+@dataclass(frozen=True)
+class BodyGrid:
+    """A regular grid of square cells over a body-frame rectangle (m: x forward, y left).
+
+    Subclasses set their own default extent and add fields; rows run along x, columns along y.
+    """
+
+    x_min: float = -0.5
+    x_max: float = 5.5
+    y_min: float = -3.0
+    y_max: float = 3.0
+    cell_m: float = 0.2
+
+    def __post_init__(self) -> None:
+        if not (self.x_max > self.x_min and self.y_max > self.y_min and self.cell_m > 0):
+            raise ValueError(f"bad grid extent/cell: {self}")
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows along x, columns along y)."""
+        return (int(round((self.x_max - self.x_min) / self.cell_m)), int(round((self.y_max - self.y_min) / self.cell_m)))
+
+    def cell_centres(self) -> np.ndarray:
+        """(rows, cols, 2) body-frame (x, y) metres of every cell centre."""
+        nx, ny = self.shape
+        xs = self.x_min + (np.arange(nx) + 0.5) * self.cell_m
+        ys = self.y_min + (np.arange(ny) + 0.5) * self.cell_m
+        return np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1)
 
 
 def wrap_angle(a: float | np.ndarray) -> float | np.ndarray:

@@ -19,9 +19,11 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
+from algorithms.planning.geometry import BodyGrid
+
 
 @dataclass(frozen=True)
-class ClearanceField:
+class ClearanceField(BodyGrid):
     """Body-frame extent (m, x forward, y left) and cell size (m) of the distance field.
 
     ``y_min == -y_max`` so that mirroring a sample (y -> -y) mirrors its field's columns.
@@ -34,22 +36,9 @@ class ClearanceField:
     cell_m: float = 0.1
 
     def __post_init__(self) -> None:
-        if not (self.x_max > self.x_min and self.y_max > self.y_min and self.cell_m > 0):
-            raise ValueError(f"bad clearance field extent/cell: {self}")
+        super().__post_init__()
         if abs(self.y_min + self.y_max) > 1e-9:
             raise ValueError(f"the field must be symmetric in y (y_min == -y_max), got {self.y_min}, {self.y_max}")
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        """(rows along x, columns along y)."""
-        return (int(round((self.x_max - self.x_min) / self.cell_m)), int(round((self.y_max - self.y_min) / self.cell_m)))
-
-    def cell_centres(self) -> np.ndarray:
-        """(rows, cols, 2) body-frame (x, y) metres of every cell centre."""
-        nx, ny = self.shape
-        xs = self.x_min + (np.arange(nx) + 0.5) * self.cell_m
-        ys = self.y_min + (np.arange(ny) + 0.5) * self.cell_m
-        return np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1)
 
 
 def world_distance(raw: np.ndarray, resolution: float) -> np.ndarray:

@@ -176,29 +176,31 @@ def validation_loss(model: TrajectoryDiffusion, arrays: dict[str, np.ndarray], b
 
 
 @torch.no_grad()
-def validation_ade(model: TrajectoryDiffusion, arrays: dict[str, np.ndarray], limit: int = 256, seed: int = 0) -> float:
-    """Mean waypoint L2 error (m) of DDIM samples vs the expert on the first ``limit`` samples."""
+def _validation_samples(model: TrajectoryDiffusion, arrays: dict[str, np.ndarray], limit: int,
+                        seed: int) -> tuple[np.ndarray, torch.Tensor, torch.Tensor]:
+    """(indices, DDIM samples (B, T, 2) m, expert trajectories (B, T, 2) m) of the first ``limit`` samples."""
     model.eval()
     idx = np.arange(min(limit, len(arrays["index"])))
-    if len(idx) == 0:
-        return float("nan")
     img, box, traj = _batch(arrays, idx, None)
     pred = model.sample(img, box if model.config.use_box else None, generator=torch.Generator().manual_seed(seed))
     model.train()
+    return idx, pred, traj
+
+
+def validation_ade(model: TrajectoryDiffusion, arrays: dict[str, np.ndarray], limit: int = 256, seed: int = 0) -> float:
+    """Mean waypoint L2 error (m) of DDIM samples vs the expert on the first ``limit`` samples."""
+    if min(limit, len(arrays["index"])) == 0:
+        return float("nan")
+    _, pred, traj = _validation_samples(model, arrays, limit, seed)
     return float(torch.linalg.norm(pred - traj, dim=-1).mean())
 
 
-@torch.no_grad()
 def validation_clearance(model: TrajectoryDiffusion, arrays: dict[str, np.ndarray], field: ClearanceField,
                          margin_m: float, limit: int = 256, seed: int = 0) -> float:
     """Mean clearance penalty (m) of DDIM samples on the first ``limit`` samples (needs ``clearance``)."""
-    model.eval()
-    idx = np.arange(min(limit, len(arrays["index"])))
-    if len(idx) == 0:
+    if min(limit, len(arrays["index"])) == 0:
         return float("nan")
-    img, box, _ = _batch(arrays, idx, None)
-    pred = model.sample(img, box if model.config.use_box else None, generator=torch.Generator().manual_seed(seed))
-    model.train()
+    idx, pred, _ = _validation_samples(model, arrays, limit, seed)
     return float(clearance_penalty(pred, _fields(arrays, idx, None), field, margin_m).mean())
 
 
