@@ -239,6 +239,11 @@ class H264Decoder:
             self._overflows += 1
             return False
 
+    @property
+    def backlog(self) -> int:
+        """Chunks queued and not yet taken by the decoder thread (approximate; never blocks)."""
+        return self._in.qsize()
+
     def get(self, timeout: float | None = None) -> DecodedFrame | None:
         """Next frame from the output queue (when no `on_frame`); None on timeout."""
         try:

@@ -289,11 +289,12 @@ def test_input_overflow_counts_and_recovers(clip):
     for au in clip.aus[: 3 * GOP]:  # burst: the queue overflows
         for d in packetize(au):
             refused += not dec.feed(d)
-    for au in clip.aus[3 * GOP :]:  # then at a pace it can follow
-        for d in packetize(au):
-            while not dec.feed(d):
+    for au in clip.aus[3 * GOP :]:  # then at a pace it can follow: never into a full queue (a
+        for d in packetize(au):       # refused chunk is a lost one and restarts the wait for a key frame)
+            deadline = time.monotonic() + 5.0
+            while dec.backlog and time.monotonic() < deadline:
                 time.sleep(0.001)
-            time.sleep(0.001)
+            assert dec.feed(d)
     dec.stop()
     assert refused > 0 and dec.stats.chunks_dropped >= refused and dec.stats.errors >= 1
     assert sum(index_of(f, clip, window=N) >= 3 * GOP for f in frames) >= GOP - 1
