@@ -26,7 +26,7 @@ import torch
 from torch import nn
 
 from algorithms.planning.checkpoint import CheckpointError, load_blob
-from algorithms.planning.geometry import BodyGrid
+from algorithms.planning.geometry import BodyGrid, body_to_world
 
 FORMAT = "oavat-freespace"
 VERSION = 1
@@ -229,11 +229,9 @@ def body_frame_labels(grid: np.ndarray, origin: tuple[float, float], resolution:
     centres = config.cell_centres()  # (nx, ny, 2)
     sub = centres[:, :, None, None, :] + config.cell_m * np.stack(np.meshgrid(off, off, indexing="ij"), -1)[None, None]
     pts = sub.reshape(-1, 2)
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    wx = pose[0] + c * pts[:, 0] - s * pts[:, 1]
-    wy = pose[1] + s * pts[:, 0] + c * pts[:, 1]
-    col = np.rint((wx - origin[0]) / resolution).astype(int)
-    row = np.rint((wy - origin[1]) / resolution).astype(int)
+    world = body_to_world(pts, pose)
+    col = np.rint((world[:, 0] - origin[0]) / resolution).astype(int)
+    row = np.rint((world[:, 1] - origin[1]) / resolution).astype(int)
     g = np.asarray(grid, dtype=bool)
     inside = (row >= 0) & (row < g.shape[0]) & (col >= 0) & (col < g.shape[1])
     occ = np.ones(len(pts), dtype=bool)

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from algorithms.planning.geometry import BodyGrid
+from algorithms.planning.geometry import BodyGrid, body_to_world
 
 
 @dataclass(frozen=True)
@@ -60,13 +60,10 @@ def distance_field(raw: np.ndarray, origin: tuple[float, float], resolution: flo
     pose: the tracker's world (x, y, yaw). Bilinear in the world distance map; 0 outside the grid.
     """
     dist = world_distance(raw, resolution)
-    pts = field.cell_centres().reshape(-1, 2)
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    wx = pose[0] + c * pts[:, 0] - s * pts[:, 1]
-    wy = pose[1] + s * pts[:, 0] + c * pts[:, 1]
+    world = body_to_world(field.cell_centres().reshape(-1, 2), pose)
     # cv2.remap wants float32 maps in pixel units (x = column, y = row).
-    map_x = ((wx - origin[0]) / resolution).astype(np.float32).reshape(field.shape)
-    map_y = ((wy - origin[1]) / resolution).astype(np.float32).reshape(field.shape)
+    map_x = ((world[:, 0] - origin[0]) / resolution).astype(np.float32).reshape(field.shape)
+    map_y = ((world[:, 1] - origin[1]) / resolution).astype(np.float32).reshape(field.shape)
     return cv2.remap(dist, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
 
 
