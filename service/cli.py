@@ -20,6 +20,7 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("prototype", "build"): ("service.prototype_cli:main", "build a target prototype from reference images"),
     ("eval-video",): ("bench.eval_video:main", "passive evaluation on videos with ground-truth boxes"),
     ("planner", "collect"): ("bench.planner.collect:main", "generate the planning data set"),
+    ("planner", "relabel"): ("bench.planner.relabel:main", "re-plan a data set's expert paths with another expert"),
     ("planner", "train"): ("bench.planner.train:main", "train the diffusion planner"),
     ("planner", "train-freespace"): ("bench.planner.freespace_train:main", "train the planner's free-space critic"),
     ("planner", "eval"): ("bench.planner.eval:main", "evaluate planners on held-out samples"),

@@ -67,6 +67,12 @@ class OccupancyGrid:
         grown = cv2.dilate(padded, kernel)[k:-k, k:-k].astype(bool)
         return OccupancyGrid(grown, self.resolution, self.origin)
 
+    def distance_m(self) -> np.ndarray:
+        """(rows, cols) float32 metres from each cell centre to the nearest occupied cell centre
+        (0 on obstacles; the outside of the grid counts as occupied). OpenCV's exact Euclidean
+        distance transform, ~1 ms for 160 x 160 cells."""
+        return obstacle_distance(self.occupied, self.resolution)
+
     def line_free(self, a: tuple[float, float], b: tuple[float, float]) -> bool:
         """Whether the straight segment a -> b (world m) crosses only free cells (sampled at res/2)."""
         d = math.hypot(b[0] - a[0], b[1] - a[1])
@@ -75,6 +81,17 @@ class OccupancyGrid:
             if not self.is_free(a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])):
                 return False
         return True
+
+
+def obstacle_distance(occupied: np.ndarray, resolution: float) -> np.ndarray:
+    """(rows, cols) bool obstacle grid -> (rows, cols) float32 metres from each cell centre to the
+    nearest obstacle cell centre (0 on obstacles); the border beyond the grid is an obstacle."""
+    occ = np.asarray(occupied, dtype=bool)
+    if occ.ndim != 2:
+        raise ValueError(f"occupied must be a 2-D bool grid, got shape {occ.shape}")
+    free = np.pad(~occ, 1, constant_values=False).astype(np.uint8)
+    dist = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
+    return dist.astype(np.float32) * np.float32(resolution)
 
 
 def rasterize(spec: MapSpec, obstacles: Iterable[Obstacle] | None = None) -> OccupancyGrid:

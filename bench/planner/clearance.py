@@ -20,6 +20,7 @@ import torch
 from torch.nn import functional as F
 
 from algorithms.planning.geometry import BodyGrid, body_to_world
+from sim.occupancy import obstacle_distance
 
 
 @dataclass(frozen=True)
@@ -44,12 +45,7 @@ class ClearanceField(BodyGrid):
 def world_distance(raw: np.ndarray, resolution: float) -> np.ndarray:
     """(G, G) bool obstacle grid -> (G, G) float32 metres from each cell centre to the nearest
     obstacle cell centre (0 on obstacles); the border beyond the grid is an obstacle."""
-    occ = np.asarray(raw, dtype=bool)
-    if occ.ndim != 2:
-        raise ValueError(f"raw must be a 2-D bool grid, got shape {occ.shape}")
-    free = np.pad(~occ, 1, constant_values=False).astype(np.uint8)
-    dist = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
-    return dist.astype(np.float32) * np.float32(resolution)
+    return obstacle_distance(raw, resolution)
 
 
 def distance_field(raw: np.ndarray, origin: tuple[float, float], resolution: float, pose: np.ndarray,

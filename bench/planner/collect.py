@@ -27,7 +27,8 @@ On-disk format (``out_dir``)::
       textured     bool    (N,)
       index        int64   (N,)           global sample index
 
-CLI: ``python -m bench.planner.collect --out data/planning20k [--samples N] [--workers K] [--seed S]``.
+CLI: ``python -m bench.planner.collect --out data/planning20k [--samples N] [--workers K] [--seed S]
+[--comfort-weight W --comfort-m M --comfort-tube-m D]`` (the expert's clearance term, ``expert.ExpertConfig``).
 Blocking; CPU bound (~60 ms per kept sample on one core).
 """
 from __future__ import annotations
@@ -272,6 +273,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--shard-size", type=int, default=250, help="samples per shard file (default 250)")
     ap.add_argument("--horizon", type=int, default=8, help="waypoints per trajectory T_p (default 8)")
     ap.add_argument("--max-visible-fraction", type=float, default=0.35)
+    ap.add_argument("--comfort-weight", type=float, default=ExpertConfig.comfort_weight,
+                    help="expert: extra cost per metre of a move right at an obstacle (default 0: shortest paths)")
+    ap.add_argument("--comfort-m", type=float, default=ExpertConfig.comfort_m,
+                    help="expert: distance from obstacles (m) beyond which a move costs only its length")
+    ap.add_argument("--comfort-tube-m", type=float, default=ExpertConfig.comfort_tube_m,
+                    help="expert: the clearance-priced search stays within this distance (m) of the shortest path")
     return ap
 
 
@@ -280,7 +287,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         cfg = CollectConfig(samples=args.samples, seed=args.seed, workers=args.workers, shard_size=args.shard_size,
-                            horizon=args.horizon, max_visible_fraction=args.max_visible_fraction)
+                            horizon=args.horizon, max_visible_fraction=args.max_visible_fraction,
+                            expert=ExpertConfig(comfort_weight=args.comfort_weight, comfort_m=args.comfort_m,
+                                                comfort_tube_m=args.comfort_tube_m))
     except ValueError as exc:
         print(f"oavat planner collect: {exc}", file=sys.stderr)
         return 2

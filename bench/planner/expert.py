@@ -4,6 +4,12 @@ Goal set: free cells of the inflated grid whose distance to the target is in
 [d_min, d_max] and that have a line of sight to the target on the raw grid. One A* search with a goal
 set (terminal cost ``w * |d - d_star|``, admissible heuristic ``max(0, |cell - target| - d_max)``) finds
 the cheapest path, which is then string-pulled (``sim.astar.simplify``) on the inflated grid.
+With ``comfort_weight`` > 0 every move also pays for passing near obstacles: its length is multiplied
+by ``1 + comfort_weight * max(0, 1 - d / comfort_m)``, d the distance (m) of the cell to the nearest
+obstacle, and the string pulling keeps the clearance the search bought (it may not bring the path
+nearer than min(comfort_m, the least clearance of the stretch it replaces)). Paths then run down
+the middle of gaps and round corners at a distance where there is room, instead of grazing the
+inflated obstacles, so a learned path with a few decimetres of error still clears them.
 Pure numpy (search: `sim.astar.astar_to_goals`); blocking, ~10-100 ms per call on a 12 m room at 0.1 m.
 """
 from __future__ import annotations
@@ -14,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim.astar import Cell, astar_to_goals, simplify
-from sim.occupancy import OccupancyGrid
+from sim.occupancy import OccupancyGrid, obstacle_distance
 
 
 
@@ -30,6 +36,12 @@ class ExpertConfig:
         min_path_m / max_path_m: expert paths outside this length are rejected.
         los_margin_m: the goal's line of sight to the target must clear obstacles by this much
             (robust to rounding when the path is stored and re-expressed).
+        comfort_m: distance from obstacles (m) beyond which a move costs only its length.
+        comfort_weight: extra cost per metre of a move right at an obstacle (0: shortest paths,
+            the expert of data set version 1).
+        comfort_tube_m: > 0: the clearance-priced search may only use cells within this distance (m)
+            of the shortest path, so it keeps that path's route (through a gap stays through the gap)
+            and only moves it off the obstacles; 0: it may choose another route.
     """
 
     drone_radius_m: float = 0.15
@@ -41,12 +53,25 @@ class ExpertConfig:
     min_path_m: float = 0.5
     max_path_m: float = 12.0
     los_margin_m: float = 0.1
+    comfort_m: float = 0.8
+    comfort_weight: float = 0.0
+    comfort_tube_m: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0 < self.d_min <= self.d_star <= self.d_max:
             raise ValueError(f"need 0 < d_min <= d_star <= d_max, got {self.d_min}, {self.d_star}, {self.d_max}")
         if self.drone_radius_m < 0 or self.clearance_m < 0:
             raise ValueError(f"drone_radius_m/clearance_m must be >= 0, got {self.drone_radius_m}, {self.clearance_m}")
+        if not self.comfort_m > 0 or self.comfort_weight < 0 or self.comfort_tube_m < 0:
+            raise ValueError(f"need comfort_m > 0, comfort_weight >= 0 and comfort_tube_m >= 0, got "
+                             f"{self.comfort_m}, {self.comfort_weight}, {self.comfort_tube_m}")
+
+    def step_cost(self, raw: OccupancyGrid) -> np.ndarray | None:
+        """(rows, cols) move-length multipliers >= 1 of the comfort term, or None when it is off."""
+        if self.comfort_weight == 0:
+            return None
+        d = raw.distance_m().astype(np.float64)
+        return 1.0 + self.comfort_weight * np.clip(1.0 - d / self.comfort_m, 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -78,17 +103,18 @@ def segments_free(occupied: np.ndarray, grid: OccupancyGrid, a: np.ndarray, b: n
 
 
 def astar_to_goal_set(occupied: np.ndarray, start: Cell, goal_cost: dict[Cell, float], centre: Cell,
-                      radius_cells: float) -> list[Cell] | None:
+                      radius_cells: float, step_cost: np.ndarray | None = None) -> list[Cell] | None:
     """8-connected A* (no corner cutting) from ``start`` to the cheapest of several goals.
 
     Cost = path length in cells + ``goal_cost[goal]``. Every goal lies within ``radius_cells`` of
     ``centre``, so ``max(0, |cell - centre| - radius_cells)`` is an admissible heuristic.
+    ``step_cost``: optional move-length multipliers (see ``sim.astar.astar_to_goals``).
     Returns the cell list start..goal or None.
     """
     def h(c: Cell) -> float:
         return max(0.0, math.hypot(c[0] - centre[0], c[1] - centre[1]) - radius_cells)
 
-    return astar_to_goals(occupied, start, goal_cost, h)
+    return astar_to_goals(occupied, start, goal_cost, h, step_cost)
 
 
 def viewpoint_goals(raw: OccupancyGrid, inflated: OccupancyGrid, target_xy: np.ndarray, cfg: ExpertConfig
@@ -126,10 +152,22 @@ def plan_expert(raw: OccupancyGrid, start_xy: np.ndarray, target_xy: np.ndarray,
     w = cfg.distance_weight / raw.resolution
     goal_cost = {(int(r), int(c)): w * abs(float(d) - cfg.d_star) for (r, c), d in zip(cells, dist)}
     centre = raw.world_to_cell(float(target_xy[0]), float(target_xy[1]))
-    path = astar_to_goal_set(inflated.occupied, start, goal_cost, centre, cfg.d_max / raw.resolution + 1.0)
+    step_cost = cfg.step_cost(raw)
+    radius = cfg.d_max / raw.resolution + 1.0
+    path = astar_to_goal_set(inflated.occupied, start, goal_cost, centre, radius,
+                             None if cfg.comfort_tube_m > 0 else step_cost)
     if path is None:
         return None
-    path = simplify(inflated.occupied, path)
+    if step_cost is not None and cfg.comfort_tube_m > 0:
+        # keep the shortest path's route (which side of which obstacle), buy clearance within a tube round it
+        on_path = np.ones(inflated.shape, dtype=bool)
+        on_path[tuple(np.asarray(path).T)] = False
+        tube = obstacle_distance(~on_path, raw.resolution) > cfg.comfort_tube_m
+        path = astar_to_goal_set(inflated.occupied | tube, start, goal_cost, centre, radius, step_cost) or path
+    if step_cost is None:
+        path = simplify(inflated.occupied, path)
+    else:
+        path = simplify(inflated.occupied, path, raw.distance_m(), cfg.comfort_m)
     pts = np.array([inflated.cell_to_world(r, c) for r, c in path], dtype=np.float64)
     pts[0] = np.asarray(start_xy, float)  # exact start (within half a cell of its cell centre)
     length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()) if len(pts) > 1 else 0.0

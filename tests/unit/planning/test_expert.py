@@ -1,5 +1,6 @@
 """Expert A* to a viewpoint set on hand-made grids."""
 import numpy as np
+import pytest
 
 from bench.planner.expert import ExpertConfig, astar_to_goal_set, plan_expert, segments_free
 from sim.occupancy import OccupancyGrid
@@ -36,3 +37,55 @@ def test_goal_set_search_prefers_cheaper_goal_and_fails_when_walled_in():
     assert path[-1] == (0, 9)
     occ[:, 5] = True
     assert astar_to_goal_set(occ, (0, 0), {(0, 9): 0.0}, (0, 9), 1.0) is None
+
+
+def _double_wall_with_gap():
+    occ = np.zeros((80, 80), dtype=bool)  # 8 m x 8 m at 0.1 m
+    occ[0:34, 40:44] = True  # lower wall, x 4.0-4.3 m, up to y 3.3 m
+    occ[46:80, 40:44] = True  # upper wall from y 4.6 m: a 1.2 m gap centred at y 3.95 m
+    return OccupancyGrid(occ, 0.1, (0.0, 0.0))
+
+
+def test_the_comfort_term_puts_the_expert_through_the_middle_of_a_gap():
+    g = _double_wall_with_gap()
+    start, target = np.array([1.5, 2.2]), np.array([6.8, 2.0])  # target behind the lower wall
+    plain = plan_expert(g, start, target, ExpertConfig())
+    comfy = plan_expert(g, start, target, ExpertConfig(comfort_weight=4.0, comfort_m=1.0))
+    assert plain is not None and comfy is not None
+    dist = g.distance_m()
+
+    def least_clearance(points):
+        ts = np.linspace(0.0, 1.0, 50)[:, None]
+        pts = np.concatenate([a + ts * (b - a) for a, b in zip(points[:-1], points[1:])])
+        return float(min(dist[g.world_to_cell(x, y)] for x, y in pts))
+
+    assert least_clearance(plain.points_world) < 0.35  # string pulled tight round the gap's corner
+    assert least_clearance(comfy.points_world) >= 0.5  # near the middle of the 1.2 m gap
+    infl = g.inflate(0.3)
+    assert segments_free(infl.occupied, infl, comfy.points_world[:-1], comfy.points_world[1:]).all()
+
+
+def test_the_comfort_term_is_off_by_default_and_validated():
+    assert ExpertConfig().step_cost(_double_wall_with_gap()) is None
+    cost = ExpertConfig(comfort_weight=2.0, comfort_m=0.5).step_cost(_double_wall_with_gap())
+    assert cost.min() == 1.0 and cost.max() == 3.0  # 1 far away, 1 + w on an obstacle
+    with pytest.raises(ValueError, match="comfort"):
+        ExpertConfig(comfort_m=0.0)
+    with pytest.raises(ValueError, match="comfort"):
+        ExpertConfig(comfort_weight=-1.0)
+
+
+def test_the_comfort_tube_keeps_the_shortest_route_through_a_narrow_gap():
+    occ = np.zeros((80, 100), dtype=bool)  # 10 m x 8 m
+    occ[0:36, 40:44] = True  # a wall at x 4.0-4.3 m with a 0.9 m gap at y 3.6-4.5 m...
+    occ[45:60, 40:44] = True  # ...ending at y 6.0 m, with room to go round it
+    g = OccupancyGrid(occ, 0.1, (0.0, 0.0))
+    start, target = np.array([1.5, 4.0]), np.array([8.5, 3.0])
+    plain = plan_expert(g, start, target, ExpertConfig())
+    free = plan_expert(g, start, target, ExpertConfig(comfort_weight=8.0, comfort_m=1.0))
+    tubed = plan_expert(g, start, target, ExpertConfig(comfort_weight=8.0, comfort_m=1.0, comfort_tube_m=1.0))
+    assert plain.points_world[:, 1].max() < 4.6  # through the gap
+    assert free.points_world[:, 1].max() > 6.0  # the priced search prefers the long way round the wall
+    assert tubed.points_world[:, 1].max() < 4.6  # the tube keeps it in the gap
+    with pytest.raises(ValueError, match="comfort"):
+        ExpertConfig(comfort_tube_m=-1.0)

@@ -1,6 +1,7 @@
 """A* and occupancy grid."""
 
 import numpy as np
+import pytest
 
 from sim.astar import astar, simplify
 from sim.maps import get_map
@@ -77,3 +78,49 @@ def test_small_inflation_and_walls_clearance():
     rows, cols = np.nonzero(~walk.occupied)
     xs = np.array([walk.cell_to_world(r, c)[0] for r, c in zip(rows, cols)])
     assert xs.min() >= -5 + 0.35 and xs.max() <= 5 - 0.35  # walkable cells keep off the walls
+
+
+def test_a_step_cost_steers_the_search_away_from_expensive_cells_and_keeps_it_optimal_without():
+    occ = np.zeros((11, 11), dtype=bool)
+    cost = np.ones((11, 11))
+    cost[:, 5] = 1.0  # a cheap column in the middle...
+    cost[5, :] = 10.0  # ...and an expensive row across the straight line
+    cost[5, 0] = 1.0  # with one cheap cell at its end
+    from sim.astar import astar_to_goals
+    plain = astar_to_goals(occ, (0, 5), {(10, 5): 0.0}, lambda c: 0.0)
+    priced = astar_to_goals(occ, (0, 5), {(10, 5): 0.0}, lambda c: 0.0, step_cost=cost)
+    assert len(plain) == 11 and all(c == 5 for _, c in plain)  # straight down the middle
+    assert (5, 0) in priced and (5, 5) not in priced  # crosses the expensive row at its cheap cell
+    with pytest.raises(ValueError, match="multipliers >= 1"):
+        astar_to_goals(occ, (0, 5), {(10, 5): 0.0}, lambda c: 0.0, step_cost=np.zeros((11, 11)))
+
+
+def test_simplify_with_clearance_keeps_the_distance_the_path_kept():
+    occ = np.zeros((31, 31), dtype=bool)
+    occ[15, 13:18] = True  # a short wall across the middle
+    grid = OccupancyGrid(occ, 0.1, (0.0, 0.0))
+    dist = grid.distance_m()
+    # a hand-made path that swings wide (>= 0.5 m) round the wall's left end, from 0.8 m before it to 0.8 m after
+    path = [(7, 15), (9, 13), (11, 10), (13, 8), (15, 7), (17, 8), (19, 10), (21, 13), (23, 15)]
+    tight = simplify(occ, path)
+    kept = simplify(occ, path, dist, clearance_cap=0.5)
+
+    def least(p):
+        rr = np.concatenate([np.rint(np.linspace(a[0], b[0], 41)) for a, b in zip(p, p[1:])]).astype(int)
+        cc = np.concatenate([np.rint(np.linspace(a[1], b[1], 41)) for a, b in zip(p, p[1:])]).astype(int)
+        return float(dist[rr, cc].min())
+
+    assert least(tight) < 0.3  # plain string pulling grazes the wall's end
+    assert least(kept) >= 0.5 - 0.1 and len(kept) < len(path)  # the cap, less a cell of rounding
+    with pytest.raises(ValueError, match="shape"):
+        simplify(occ, path, dist[:5])
+
+
+def test_distance_m_is_euclidean_to_the_nearest_obstacle_and_the_outside_counts():
+    occ = np.zeros((9, 9), dtype=bool)
+    occ[4, 4] = True
+    d = OccupancyGrid(occ, 0.1, (0.0, 0.0)).distance_m()
+    assert d[4, 4] == 0.0
+    assert d[4, 6] == pytest.approx(0.2, abs=1e-6)
+    assert d[2, 2] == pytest.approx(min(0.1 * np.hypot(2, 2), 0.3), abs=1e-5)  # the border is 3 cells away
+    assert d[0, 0] == pytest.approx(0.1, abs=1e-6)
