@@ -197,6 +197,13 @@ def _bar(done: int, total: int, width: int = 30) -> str:
     return "[" + "#" * n + "." * (width - n) + "]"
 
 
+def write_manifest(out_dir: str | os.PathLike[str], manifest: dict[str, Any]) -> None:
+    """Write ``out_dir/manifest.json`` atomically (a reader never sees half of it)."""
+    tmp = FsPath(out_dir) / "manifest.json.tmp"
+    tmp.write_text(json.dumps(manifest, indent=1))
+    os.replace(tmp, FsPath(out_dir) / "manifest.json")
+
+
 def collect(cfg: CollectConfig, out_dir: str | os.PathLike[str], progress: Callable[[str], None] = print) -> dict[str, Any]:
     """Collect ``cfg.samples`` samples into ``out_dir`` (existing complete shards are kept: resumable).
 
@@ -257,9 +264,7 @@ def collect(cfg: CollectConfig, out_dir: str | os.PathLike[str], progress: Calla
         "stats_this_run": total_stats,
         "created_unix": time.time(),
     }
-    tmp = out / "manifest.json.tmp"
-    tmp.write_text(json.dumps(manifest, indent=1))
-    os.replace(tmp, out / "manifest.json")
+    write_manifest(out, manifest)
     progress(f"collect: done in {time.monotonic() - t0:.1f} s; stats {total_stats}")
     return manifest
 

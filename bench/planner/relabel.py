@@ -17,7 +17,6 @@ CLI: ``oavat planner relabel`` = ``python -m bench.planner.relabel --data SRC --
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing as mp
 import os
 import sys
@@ -29,7 +28,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from algorithms.planning.geometry import resample_polyline, world_to_body
-from bench.planner.collect import FIELDS
+from bench.planner.collect import FIELDS, write_manifest
 from bench.planner.dataset import DatasetError, read_manifest
 from bench.planner.expert import ExpertConfig, plan_expert
 from bench.planner.scene import layout_from_arrays, occupancy
@@ -104,9 +103,7 @@ def relabel(data: str | os.PathLike[str], out_dir: str | os.PathLike[str], exper
     new["shards"] = shards
     new["stats_this_run"] = {"relabelled_from": str(src), "kept": start, "dropped_expert": dropped}
     new["created_unix"] = time.time()
-    tmp = out / "manifest.json.tmp"
-    tmp.write_text(json.dumps(new, indent=1))
-    os.replace(tmp, out / "manifest.json")
+    write_manifest(out, new)
     progress(f"relabel: done in {time.monotonic() - t0:.1f} s; kept {start}, dropped {dropped}")
     return new
 
