@@ -83,13 +83,14 @@ class OccupancyGrid:
         return True
 
 
-def obstacle_distance(occupied: np.ndarray, resolution: float) -> np.ndarray:
+def obstacle_distance(occupied: np.ndarray, resolution: float, outside_occupied: bool = True) -> np.ndarray:
     """(rows, cols) bool obstacle grid -> (rows, cols) float32 metres from each cell centre to the
-    nearest obstacle cell centre (0 on obstacles); the border beyond the grid is an obstacle."""
+    nearest obstacle cell centre (0 on obstacles); ``outside_occupied``: the border beyond the grid
+    counts as an obstacle (else only the grid's own True cells do)."""
     occ = np.asarray(occupied, dtype=bool)
     if occ.ndim != 2:
         raise ValueError(f"occupied must be a 2-D bool grid, got shape {occ.shape}")
-    free = np.pad(~occ, 1, constant_values=False).astype(np.uint8)
+    free = np.pad(~occ, 1, constant_values=not outside_occupied).astype(np.uint8)
     dist = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
     return dist.astype(np.float32) * np.float32(resolution)
 

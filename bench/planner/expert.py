@@ -6,10 +6,11 @@ set (terminal cost ``w * |d - d_star|``, admissible heuristic ``max(0, |cell - t
 the cheapest path, which is then string-pulled (``sim.astar.simplify``) on the inflated grid.
 With ``comfort_weight`` > 0 every move also pays for passing near obstacles: its length is multiplied
 by ``1 + comfort_weight * max(0, 1 - d / comfort_m)``, d the distance (m) of the cell to the nearest
-obstacle, and the string pulling keeps the clearance the search bought (it may not bring the path
-nearer than min(comfort_m, the least clearance of the stretch it replaces)). Paths then run down
-the middle of gaps and round corners at a distance where there is room, instead of grazing the
-inflated obstacles, so a learned path with a few decimetres of error still clears them.
+obstacle, and the string pulling keeps the clearance the search bought (a shortcut may not come
+nearer than min(comfort_m, the clearance of the stretch it replaces at the same fraction of its
+length)). Paths then run down the middle of gaps and round corners at a distance where there is
+room, instead of grazing the inflated obstacles. ``comfort_tube_m`` keeps the priced search within
+a tube round the shortest path, i.e. on its route.
 Pure numpy (search: `sim.astar.astar_to_goals`); blocking, ~10-100 ms per call on a 12 m room at 0.1 m.
 """
 from __future__ import annotations
@@ -162,7 +163,7 @@ def plan_expert(raw: OccupancyGrid, start_xy: np.ndarray, target_xy: np.ndarray,
         # keep the shortest path's route (which side of which obstacle), buy clearance within a tube round it
         on_path = np.ones(inflated.shape, dtype=bool)
         on_path[tuple(np.asarray(path).T)] = False
-        tube = obstacle_distance(~on_path, raw.resolution) > cfg.comfort_tube_m
+        tube = obstacle_distance(~on_path, raw.resolution, outside_occupied=False) > cfg.comfort_tube_m
         path = astar_to_goal_set(inflated.occupied | tube, start, goal_cost, centre, radius, step_cost) or path
     if step_cost is None:
         path = simplify(inflated.occupied, path)

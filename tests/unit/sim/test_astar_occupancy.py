@@ -124,3 +124,12 @@ def test_distance_m_is_euclidean_to_the_nearest_obstacle_and_the_outside_counts(
     assert d[4, 6] == pytest.approx(0.2, abs=1e-6)
     assert d[2, 2] == pytest.approx(min(0.1 * np.hypot(2, 2), 0.3), abs=1e-5)  # the border is 3 cells away
     assert d[0, 0] == pytest.approx(0.1, abs=1e-6)
+
+
+def test_obstacle_distance_can_leave_the_outside_free():
+    from sim.occupancy import obstacle_distance
+    occ = np.zeros((5, 9), dtype=bool)
+    occ[2, 0] = True
+    d = obstacle_distance(occ, 0.1, outside_occupied=False)
+    assert d[2, 8] == pytest.approx(0.8, abs=1e-6)  # to the one obstacle, not to the border
+    assert obstacle_distance(occ, 0.1)[2, 8] == pytest.approx(0.1, abs=1e-6)
