@@ -42,12 +42,6 @@ class ClearanceField(BodyGrid):
             raise ValueError(f"the field must be symmetric in y (y_min == -y_max), got {self.y_min}, {self.y_max}")
 
 
-def world_distance(raw: np.ndarray, resolution: float) -> np.ndarray:
-    """(G, G) bool obstacle grid -> (G, G) float32 metres from each cell centre to the nearest
-    obstacle cell centre (0 on obstacles); the border beyond the grid is an obstacle."""
-    return obstacle_distance(raw, resolution)
-
-
 def distance_field(raw: np.ndarray, origin: tuple[float, float], resolution: float, pose: np.ndarray,
                    field: ClearanceField) -> np.ndarray:
     """One sample's body-frame distance field: (rows, cols) float32 metres.
@@ -55,7 +49,7 @@ def distance_field(raw: np.ndarray, origin: tuple[float, float], resolution: flo
     raw: (G, G) bool world grid (row = y, col = x, cell (0, 0) centred at ``origin``, world m);
     pose: the tracker's world (x, y, yaw). Bilinear in the world distance map; 0 outside the grid.
     """
-    dist = world_distance(raw, resolution)
+    dist = obstacle_distance(raw, resolution)
     world = body_to_world(field.cell_centres().reshape(-1, 2), pose)
     # cv2.remap wants float32 maps in pixel units (x = column, y = row).
     map_x = ((world[:, 0] - origin[0]) / resolution).astype(np.float32).reshape(field.shape)

@@ -67,11 +67,12 @@ class ExpertConfig:
             raise ValueError(f"need comfort_m > 0, comfort_weight >= 0 and comfort_tube_m >= 0, got "
                              f"{self.comfort_m}, {self.comfort_weight}, {self.comfort_tube_m}")
 
-    def step_cost(self, raw: OccupancyGrid) -> np.ndarray | None:
-        """(rows, cols) move-length multipliers >= 1 of the comfort term, or None when it is off."""
+    def step_cost(self, distance_m: np.ndarray) -> np.ndarray | None:
+        """(rows, cols) metres to the nearest obstacle (``OccupancyGrid.distance_m``) -> the comfort
+        term's move-length multipliers >= 1, or None when it is off."""
         if self.comfort_weight == 0:
             return None
-        d = raw.distance_m().astype(np.float64)
+        d = np.asarray(distance_m, dtype=np.float64)
         return 1.0 + self.comfort_weight * np.clip(1.0 - d / self.comfort_m, 0.0, 1.0)
 
 
@@ -153,7 +154,8 @@ def plan_expert(raw: OccupancyGrid, start_xy: np.ndarray, target_xy: np.ndarray,
     w = cfg.distance_weight / raw.resolution
     goal_cost = {(int(r), int(c)): w * abs(float(d) - cfg.d_star) for (r, c), d in zip(cells, dist)}
     centre = raw.world_to_cell(float(target_xy[0]), float(target_xy[1]))
-    step_cost = cfg.step_cost(raw)
+    clearance = raw.distance_m() if cfg.comfort_weight > 0 else None
+    step_cost = None if clearance is None else cfg.step_cost(clearance)
     radius = cfg.d_max / raw.resolution + 1.0
     path = astar_to_goal_set(inflated.occupied, start, goal_cost, centre, radius,
                              None if cfg.comfort_tube_m > 0 else step_cost)
@@ -161,14 +163,11 @@ def plan_expert(raw: OccupancyGrid, start_xy: np.ndarray, target_xy: np.ndarray,
         return None
     if step_cost is not None and cfg.comfort_tube_m > 0:
         # keep the shortest path's route (which side of which obstacle), buy clearance within a tube round it
-        on_path = np.ones(inflated.shape, dtype=bool)
-        on_path[tuple(np.asarray(path).T)] = False
-        tube = obstacle_distance(~on_path, raw.resolution, outside_occupied=False) > cfg.comfort_tube_m
+        on_path = np.zeros(inflated.shape, dtype=bool)
+        on_path[tuple(np.asarray(path).T)] = True
+        tube = obstacle_distance(on_path, raw.resolution, outside_occupied=False) > cfg.comfort_tube_m
         path = astar_to_goal_set(inflated.occupied | tube, start, goal_cost, centre, radius, step_cost) or path
-    if step_cost is None:
-        path = simplify(inflated.occupied, path)
-    else:
-        path = simplify(inflated.occupied, path, raw.distance_m(), cfg.comfort_m)
+    path = simplify(inflated.occupied, path, clearance, cfg.comfort_m)
     pts = np.array([inflated.cell_to_world(r, c) for r, c in path], dtype=np.float64)
     pts[0] = np.asarray(start_xy, float)  # exact start (within half a cell of its cell centre)
     length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()) if len(pts) > 1 else 0.0

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from bench.planner.clearance import (ClearanceField, clearance_penalty, distance_field, path_points, sample_distance,
-                                     world_distance)
+from bench.planner.clearance import ClearanceField, clearance_penalty, distance_field, path_points, sample_distance
+from sim.occupancy import obstacle_distance
 
 RES = 0.1
 
@@ -18,15 +18,15 @@ def _room_with_post(post_xy: tuple[float, float], cells: int = 100) -> tuple[np.
     return grid, (0.0, 0.0)
 
 
-def test_world_distance_is_euclidean_to_the_nearest_obstacle_cell_and_the_border_is_an_obstacle():
+def test_obstacle_distance_is_euclidean_to_the_nearest_obstacle_cell_and_the_border_is_an_obstacle():
     grid, _ = _room_with_post((5.0, 5.0))
-    d = world_distance(grid, RES)
+    d = obstacle_distance(grid, RES)
     assert d[50, 50] == 0.0
     assert d[50, 53] == pytest.approx(0.3, abs=1e-6)
     assert d[54, 53] == pytest.approx(0.5, abs=1e-6)       # 3-4-5 triangle
     assert d[50, 0] == pytest.approx(0.1, abs=1e-6)        # next to the outside
     with pytest.raises(ValueError, match="2-D"):
-        world_distance(np.zeros(5, dtype=bool), RES)
+        obstacle_distance(np.zeros(5, dtype=bool), RES)
 
 
 def test_distance_field_is_in_the_body_frame_of_the_tracker():

@@ -66,8 +66,8 @@ def test_the_comfort_term_puts_the_expert_through_the_middle_of_a_gap():
 
 
 def test_the_comfort_term_is_off_by_default_and_validated():
-    assert ExpertConfig().step_cost(_double_wall_with_gap()) is None
-    cost = ExpertConfig(comfort_weight=2.0, comfort_m=0.5).step_cost(_double_wall_with_gap())
+    assert ExpertConfig().step_cost(_double_wall_with_gap().distance_m()) is None
+    cost = ExpertConfig(comfort_weight=2.0, comfort_m=0.5).step_cost(_double_wall_with_gap().distance_m())
     assert cost.min() == 1.0 and cost.max() == 3.0  # 1 far away, 1 + w on an obstacle
     with pytest.raises(ValueError, match="comfort"):
         ExpertConfig(comfort_m=0.0)
