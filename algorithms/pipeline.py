@@ -195,8 +195,14 @@ class PipelineConfig:
 # target's similarity to its prototype has its 5th percentile at 0.67, the distractors' 95th at
 # 0.69; at eta_s 0.5, 45 % of distractor views pass, at 0.7 3.8 % (and 5.9 % of target views fail).
 SIMILARITY_THRESHOLDS: dict[str, dict[str, float]] = {
-    # descriptor name -> eta_s, EMA min_similarity, EMA min_anchor_similarity
-    "hsv_stripes_v2": {"eta_s": 0.7, "min_similarity": 0.7, "min_anchor_similarity": 0.65},
+    # descriptor name -> eta_s, EMA min_similarity, EMA min_anchor_similarity, and the range the
+    # tracker's appearance term maps to 0..1 (DCFConfig.sim_low / sim_high). HSV stripes: sim_high
+    # 0.98 is about the 10th percentile of on-target boxes in closed-loop TRACK (their median is
+    # 0.998; off-target boxes 0.93), and sim_low puts the tracker's confidence at eta_c (0.5) where
+    # the similarity is eta_s, i.e. c_app(eta_s) = eta_c^2 with the PSR term saturated, so that
+    # re-detection and tracking agree on what is the target
+    "hsv_stripes_v2": {"eta_s": 0.7, "min_similarity": 0.7, "min_anchor_similarity": 0.65,
+                       "tracker_sim_low": 0.607, "tracker_sim_high": 0.98},
 }
 
 
@@ -207,7 +213,8 @@ def calibrated_config(config: "PipelineConfig", descriptor_name: str) -> "Pipeli
     if t is None:
         return config
     return _replace(config, eta_s=t["eta_s"], ema=_replace(config.ema, min_similarity=t["min_similarity"],
-                                                             min_anchor_similarity=t["min_anchor_similarity"]))
+                                                             min_anchor_similarity=t["min_anchor_similarity"]),
+                    tracker=_replace(config.tracker, sim_low=t["tracker_sim_low"], sim_high=t["tracker_sim_high"]))
 
 
 def _replace(cfg: Any, **kw: Any) -> Any:

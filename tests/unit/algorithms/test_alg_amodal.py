@@ -1,5 +1,7 @@
 """Amodal box size (a narrowing / shortening box is restored from the learnt aspect) and the
 per-descriptor similarity calibration."""
+import math
+
 import cv2
 import numpy as np
 import pytest
@@ -54,6 +56,12 @@ def test_similarity_thresholds_follow_the_descriptor():
     hsv = calibrated_config(base, HSVStripeDescriptor().name)
     assert hsv.eta_s == 0.7 and hsv.ema.min_similarity == 0.7 and hsv.ema.min_anchor_similarity == 0.65
     assert hsv.ema.beta == base.ema.beta and hsv.kalman == base.kalman
+    # the tracker's appearance term: the generic 0.5..0.85 saturates on HSV stripes (on- and
+    # off-target boxes alike score > 0.85); calibrated, a box as similar as eta_s is at eta_c
+    assert (hsv.tracker.sim_low, hsv.tracker.sim_high) == (0.607, 0.98)
+    assert (base.tracker.sim_low, base.tracker.sim_high) == (0.5, 0.85)
+    t = hsv.tracker
+    assert math.sqrt((hsv.eta_s - t.sim_low) / (t.sim_high - t.sim_low)) == pytest.approx(hsv.eta_c, abs=1e-3)
     assert calibrated_config(base, HSVStripeDescriptor(HSVStripeConfig(soft=False)).name) == base
     assert calibrated_config(base, "dinov3_d1024_l24_384_masked_mean") == base
 
