@@ -17,6 +17,7 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("bench", "track"): ("bench.track:main", "closed-loop tracking benchmark in the simulator"),
     ("bench", "prototype"): ("bench.prototype_sep:main", "prototype separation: similarity to target vs distractors (Fig. 4c)"),
     ("bench", "perception"): ("bench.perception:main", "CPU speed of tracker, detection and descriptors"),
+    ("bench", "confidence"): ("bench.confidence:main", "does the tracker's confidence flag off-target boxes (AUC)"),
     ("prototype", "build"): ("service.prototype_cli:main", "build a target prototype from reference images"),
     ("eval-video",): ("bench.eval_video:main", "passive evaluation on videos with ground-truth boxes"),
     ("planner", "collect"): ("bench.planner.collect:main", "generate the planning data set"),
