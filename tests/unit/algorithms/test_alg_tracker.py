@@ -141,3 +141,29 @@ def test_ssdlite_person_detector_on_real_video():
             assert c.box[3] > c.box[2] and 0 <= c.box[0] <= 320 and c.score >= 0.4
     assert min(counts) >= 1
     assert det.segment(np.full((240, 320, 3), 128, np.uint8)) == []
+
+
+def test_calibrated_appearance_range_separates_a_look_alike_and_widens_the_kalman_noise(occluded_seq):
+    """HSV stripes score a box on the target ~0.998 and one on a look-alike 0.88-0.93 (closed-loop
+    quartiles): the generic 0.5..0.85 range gives all c = 1, the calibrated one (`calibrated_config`)
+    does not, and the confidence-aware Kalman filter then trusts the look-alike's box less."""
+    from algorithms.perception.descriptor import HSVStripeDescriptor
+    from algorithms.pipeline import PipelineConfig, calibrated_config
+    from algorithms.tracking.kalman import ConfidenceKalman
+
+    seq = occluded_seq
+    generic = PipelineConfig().tracker
+    calibrated = calibrated_config(PipelineConfig(), HSVStripeDescriptor().name).tracker
+    conf = {}
+    for name, cfg in (("generic", generic), ("calibrated", calibrated)):
+        for sim in (0.998, 0.93, 0.88):
+            t = DCFTracker(cfg, appearance=lambda frame, box, s=sim: s)
+            t.init(seq.frames[0], seq.boxes[0])
+            conf[name, sim] = t.update(seq.frames[1])[1]
+    assert conf["generic", 0.998] == conf["generic", 0.93] == conf["generic", 0.88] == 1.0
+    assert conf["calibrated", 0.998] > 0.99 and conf["calibrated", 0.93] < 0.95 and conf["calibrated", 0.88] < 0.9
+    kf = ConfidenceKalman()
+    kf.reset(seq.boxes[0])
+    r_target = kf.measurement_noise(conf["calibrated", 0.998])[0, 0]
+    assert kf.measurement_noise(conf["calibrated", 0.93])[0, 0] > 1.5 * r_target
+    assert kf.measurement_noise(conf["calibrated", 0.88])[0, 0] > 3 * r_target
