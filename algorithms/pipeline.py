@@ -198,12 +198,20 @@ SIMILARITY_THRESHOLDS: dict[str, dict[str, float]] = {
     # descriptor name -> eta_s, EMA min_similarity, EMA min_anchor_similarity, and the range the
     # tracker's appearance term maps to 0..1 (DCFConfig.sim_low / sim_high). HSV stripes: sim_high
     # 0.98 is about the 10th percentile of on-target boxes in closed-loop TRACK (their median is
-    # 0.998; off-target boxes 0.93), and sim_low puts the tracker's confidence at eta_c (0.5) where
-    # the similarity is eta_s, i.e. c_app(eta_s) = eta_c^2 with the PSR term saturated, so that
-    # re-detection and tracking agree on what is the target
+    # 0.998; off-target boxes 0.93), and sim_low = appearance_sim_low(0.7, 0.5, 0.98) (0.6067,
+    # rounded as measured) puts the tracker's confidence at eta_c where the similarity is eta_s, so
+    # that re-detection and tracking agree on what is the target
     "hsv_stripes_v2": {"eta_s": 0.7, "min_similarity": 0.7, "min_anchor_similarity": 0.65,
                        "tracker_sim_low": 0.607, "tracker_sim_high": 0.98},
 }
+
+
+def appearance_sim_low(eta_s: float, eta_c: float, sim_high: float) -> float:
+    """The `DCFConfig.sim_low` that puts a box as similar as ``eta_s`` at confidence ``eta_c``:
+    c = sqrt(c_psr * c_app) with the PSR term saturated, so c_app(eta_s) = eta_c^2."""
+    if not 0.0 <= eta_c < 1.0:
+        raise ValueError(f"eta_c must be in [0, 1), got {eta_c}")
+    return (eta_s - eta_c ** 2 * sim_high) / (1.0 - eta_c ** 2)
 
 
 def calibrated_config(config: "PipelineConfig", descriptor_name: str) -> "PipelineConfig":

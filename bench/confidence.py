@@ -16,7 +16,7 @@ the appearance range this run suggests for `DCFConfig.sim_low` / `sim_high` (`si
 10th percentile of on-target similarity, `sim_low` so that a box as similar as eta_s has c_t =
 eta_c; see `algorithms.pipeline.SIMILARITY_THRESHOLDS`). Writes `confidence.png` (histograms)
 and `confidence.json` to `--out`; `--json` prints, last,
-``{"steps", "off_target_fraction", "auc": {"confidence", "psr", "similarity"},
+``{"steps", "off_target_fraction", "auc": {"confidence", "psr", "similarity"} (null without off-target steps),
 "similarity_quantiles": {"on": {...}, "off": {...}}, "confident_fraction", "suggested": {"sim_low", "sim_high"}}``.
 Blocking, CPU: the cost of `oavat bench track` for the same episodes.
 """
@@ -32,6 +32,8 @@ from typing import Optional
 
 import numpy as np
 
+from algorithms.pipeline import appearance_sim_low
+from bench import track
 from bench.trackers import TRACKERS, Unavailable, make_tracker
 
 COLUMNS = ("psr", "similarity", "confidence", "on_target")
@@ -47,23 +49,15 @@ def on_target(box: np.ndarray, gt: Optional[np.ndarray], visible: bool) -> bool:
 
 def run_episode(tracker: str, map_name: str, seed: int, max_steps: int) -> np.ndarray:
     """(N, 4) rows of `COLUMNS` for the TRACK steps of one lock-step episode (blocking)."""
-    from sim import TrackingWorld, WorldConfig
-
-    policy = make_tracker(tracker)
     rows: list[tuple[float, float, float, float]] = []
-    with TrackingWorld(WorldConfig(map_name=map_name, seed=seed, max_steps=max_steps)) as world:
-        obs, info = world.reset(seed)
-        policy.reset(world, obs, info)
-        while True:
-            action = policy.act(obs, info)
-            res, sot = policy.last, policy.pipe.tracking.tracker
-            if res.phase.name == "TRACK" and sot.last_similarity is not None:
-                box = sot.box
-                rows.append((float(sot.last_psr), float(sot.last_similarity), float(res.confidence),
-                             float(on_target(np.asarray(box), info.get("amodal_box"), bool(info["visible"])))))
-            obs, _, terminated, truncated, info = world.step(action)
-            if terminated or truncated:
-                break
+
+    def record(policy, info: dict) -> None:
+        res, sot = policy.last, policy.pipe.tracking.tracker
+        if res.phase.name == "TRACK" and sot.last_similarity is not None:
+            rows.append((float(sot.last_psr), float(sot.last_similarity), float(res.confidence),
+                         float(on_target(sot.box, info.get("amodal_box"), bool(info["visible"])))))
+
+    track.run_episode(tracker, map_name, 0, seed, max_steps, on_step=record)
     return np.asarray(rows, dtype=np.float64).reshape(-1, len(COLUMNS))
 
 
@@ -86,11 +80,14 @@ def auc(score: np.ndarray, positive: np.ndarray) -> float:
 
 
 def suggest_range(on_similarity: np.ndarray, eta_s: float, eta_c: float) -> dict[str, float]:
-    """sim_high at the 10th percentile of on-target similarity; sim_low such that
-    sqrt((eta_s - lo) / (hi - lo)) = eta_c (the PSR term saturated)."""
+    """sim_high at the 10th percentile of on-target similarity; sim_low from
+    `algorithms.pipeline.appearance_sim_low` (a box as similar as eta_s at c = eta_c)."""
     hi = float(np.quantile(on_similarity, 0.1))
-    lo = (eta_s - eta_c ** 2 * hi) / (1.0 - eta_c ** 2)
-    return {"sim_low": round(lo, 3), "sim_high": round(hi, 3)}
+    return {"sim_low": round(appearance_sim_low(eta_s, eta_c, hi), 3), "sim_high": round(hi, 3)}
+
+
+def _finite_or_none(v: float) -> Optional[float]:
+    return None if v != v else v   # NaN (one class only) -> JSON null
 
 
 def summarize(rows: np.ndarray, eta_s: float, eta_c: float) -> dict:
@@ -102,8 +99,8 @@ def summarize(rows: np.ndarray, eta_s: float, eta_c: float) -> dict:
     q = {name: {str(p): round(float(np.quantile(sim[sel], p)), 4) for p in QUANTILES} if sel.any() else {}
          for name, sel in (("on", ~off), ("off", off))}
     return {"steps": int(len(rows)), "off_target_fraction": round(float(off.mean()), 4),
-            "auc": {"confidence": round(auc(conf, off), 3), "psr": round(auc(psr, off), 3),
-                    "similarity": round(auc(sim, off), 3)},
+            "auc": {name: _finite_or_none(round(auc(v, off), 3))
+                    for name, v in (("confidence", conf), ("psr", psr), ("similarity", sim))},
             "similarity_quantiles": q, "confident_fraction": round(float(np.mean(conf >= 0.99)), 4),
             "suggested": suggest_range(sim[~off], eta_s, eta_c) if (~off).any() else {}}
 
@@ -171,9 +168,9 @@ def main(argv: Optional[list[str]] = None) -> int:
     _plot(rows, args.out / "confidence.png")
     (args.out / "confidence.json").write_text(json.dumps({"result": result, "tracker": args.tracker, "maps": maps,
                                                           "seed": args.seed, "episodes": args.episodes}, indent=1))
-    a = result["auc"]
+    a = {k: "n/a" if v is None else f"{v:.3f}" for k, v in result["auc"].items()}
     print(f"{result['steps']} TRACK steps, {100 * result['off_target_fraction']:.1f} % off target; AUC (low flags "
-          f"off target): confidence {a['confidence']:.3f}, PSR {a['psr']:.3f}, similarity {a['similarity']:.3f}; "
+          f"off target): confidence {a['confidence']}, PSR {a['psr']}, similarity {a['similarity']}; "
           f"c_t >= 0.99 in {100 * result['confident_fraction']:.0f} %; suggested range {result['suggested']}")
     print(f"wrote {args.out / 'confidence.png'}, {args.out / 'confidence.json'}")
     if args.json:

@@ -26,7 +26,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
+from typing import Any, Callable, Optional
 
 import numpy as np
 
@@ -113,10 +113,13 @@ def _predicted_world(policy, start: tuple) -> tuple[float, float]:
 
 
 def run_episode(tracker: str, map_name: str, episode: int, seed: int, max_steps: int,
-                trace: bool = False, failures: bool = False) -> EpisodeResult:
+                trace: bool = False, failures: bool = False,
+                on_step: Optional[Callable[[Any, dict], None]] = None) -> EpisodeResult:
     """One lock-step episode (blocking; ~5-20 s on one core); ``trace`` records `TRACE_COLUMNS`;
     ``failures`` also classifies a failed episode (`bench.failures`) and keeps its frames around
-    the loss (a ring buffer of the last frames: the loss lies at most ``lost_steps`` back)."""
+    the loss (a ring buffer of the last frames: the loss lies at most ``lost_steps`` back);
+    ``on_step(policy, info)`` is called after every action, before the world steps (``info``: the
+    ground truth of the frame the policy just saw)."""
     from collections import deque
 
     from sim import TrackingWorld, WorldConfig
@@ -133,6 +136,8 @@ def run_episode(tracker: str, map_name: str, episode: int, seed: int, max_steps:
         start = info["drone_pose"]   # the pipeline's odometry frame is the drone's start pose
         while True:
             action = policy.act(obs, info)
+            if on_step is not None:
+                on_step(policy, info)
             if trace:
                 res.trace.append(_trace_row(info["step"], policy, info, action))
             if failures:

@@ -18,6 +18,7 @@ def test_tiny_run_prints_the_spec_json_and_writes_the_plot(tmp_path, capsys):
                         "suggested"}
     assert res["steps"] > 20                          # the pipeline tracks from the first frames
     assert set(res["auc"]) == {"confidence", "psr", "similarity"}
+    assert all(v is None or 0.0 <= v <= 1.0 for v in res["auc"].values())   # null: no off-target step
     assert 0.0 <= res["off_target_fraction"] <= 1.0 and 0.0 <= res["confident_fraction"] <= 1.0
     assert res["similarity_quantiles"]["on"]["0.5"] > 0.9     # on the target, the prototype matches
     assert res["suggested"]["sim_low"] < res["suggested"]["sim_high"]

@@ -10,7 +10,7 @@ from algo_synth import make_sequence
 from algorithms.perception.descriptor import HSVStripeConfig, HSVStripeDescriptor
 from algorithms.perception.prototype import build_prototype
 from algorithms.perception.segmenter import LabelImageSegmenter
-from algorithms.pipeline import Detections, OAVATPipeline, PipelineConfig, calibrated_config
+from algorithms.pipeline import Detections, OAVATPipeline, PipelineConfig, appearance_sim_low, calibrated_config
 from algorithms.types import Candidate
 
 SEG, DESC = LabelImageSegmenter(), HSVStripeDescriptor()
@@ -62,6 +62,9 @@ def test_similarity_thresholds_follow_the_descriptor():
     assert (base.tracker.sim_low, base.tracker.sim_high) == (0.5, 0.85)
     t = hsv.tracker
     assert math.sqrt((hsv.eta_s - t.sim_low) / (t.sim_high - t.sim_low)) == pytest.approx(hsv.eta_c, abs=1e-3)
+    assert appearance_sim_low(hsv.eta_s, hsv.eta_c, t.sim_high) == pytest.approx(t.sim_low, abs=1e-3)
+    with pytest.raises(ValueError, match="eta_c"):
+        appearance_sim_low(0.7, 1.0, 0.98)
     assert calibrated_config(base, HSVStripeDescriptor(HSVStripeConfig(soft=False)).name) == base
     assert calibrated_config(base, "dinov3_d1024_l24_384_masked_mean") == base
 
