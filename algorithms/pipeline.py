@@ -47,6 +47,7 @@ import numpy as np
 
 from algorithms.control.follow import FollowConfig, FollowController
 from algorithms.perception.descriptor import Descriptor
+from algorithms.perception.distractors import DistractorConfig, DistractorMemory
 from algorithms.perception.ema import EMAConfig, PrototypeUpdater, UpdateDecision
 from algorithms.perception.matching import MatchResult, cosine_similarity, match_prototype
 from algorithms.perception.prototype import Prototype
@@ -59,7 +60,7 @@ from algorithms.types import Candidate, iou_matrix, normalize_box, validate_imag
 
 __all__ = [
     "PipelineConfig", "Detections", "DetectionStage", "TrackingStage", "TrackOutput", "StepResult",
-    "OAVATPipeline", "FanPipeline", "Planner", "AppearanceScorer",
+    "OAVATPipeline", "FanPipeline", "Planner", "AppearanceScorer", "whole_views",
 ]
 
 log = logging.getLogger(__name__)
@@ -143,6 +144,9 @@ class PipelineConfig:
     plan_box_lead: float = 0.5
     ground: GroundConfig = field(default_factory=GroundConfig)
     ema: EMAConfig = field(default_factory=EMAConfig)
+    # look-alikes seen beside the confidently tracked target are remembered as not-the-target
+    # (algorithms/perception/distractors.py): no re-acquisition, snap, switch or enhancement on them
+    distractors: DistractorConfig = field(default_factory=DistractorConfig)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
     tracker: DCFConfig = field(default_factory=DCFConfig)
     state: StateMachineConfig = field(default_factory=StateMachineConfig)
@@ -249,7 +253,8 @@ class DetectionStage:
     """Seg + Desc + prototype matching + online enhancement. Owns the online prototype."""
 
     def __init__(self, segmenter: Segmenter, descriptor: Descriptor, prototype: Prototype,
-                 eta_s: float = 0.5, ema: EMAConfig | None = None) -> None:
+                 eta_s: float = 0.5, ema: EMAConfig | None = None,
+                 distractors: DistractorConfig | None = None) -> None:
         if prototype.descriptor_name != descriptor.name:
             raise ValueError(f"prototype was built with descriptor {prototype.descriptor_name!r}, "
                              f"not {descriptor.name!r}")
@@ -257,6 +262,7 @@ class DetectionStage:
             raise ValueError(f"prototype dim {prototype.dim} != descriptor dim {descriptor.dim}")
         self.segmenter, self.descriptor, self.eta_s = segmenter, descriptor, eta_s
         self.updater = PrototypeUpdater(prototype.vector, ema)
+        self.distractors = DistractorMemory(descriptor.dim, distractors)
 
     @property
     def prototype(self) -> np.ndarray:
@@ -322,9 +328,51 @@ class DetectionStage:
     def similarity(self, feature: np.ndarray) -> float:
         return float(cosine_similarity(self.prototype, feature[None])[0])
 
+    def known_distractors(self, det: Detections | None, whole: np.ndarray | None = None) -> np.ndarray:
+        """(N,) bool: candidates more like a remembered look-alike than like the prototype, among
+        the ``whole`` ones ((N,) bool, default all; see :func:`whole_views`: a view cut by the
+        image border or an occluder is compared with nothing reliably, so it is never vetoed)."""
+        if det is None or not len(det):
+            return np.zeros(0, dtype=bool)
+        known = self.distractors.explains(det.features, cosine_similarity(self.prototype, det.features))
+        return known if whole is None else known & whole
+
+    def learn_distractors(self, det: Detections | None, target_index: int | None, stamp: float,
+                          whole: np.ndarray | None = None) -> int:
+        """Teach the distractor memory from a frame where candidate ``target_index`` is the
+        confidently tracked target: every other ``whole`` candidate ((N,) bool, default all)
+        that is a clean view (covered by nobody, over max_overlap) within ``floor_below_eta`` of
+        eta_s, and that the target beats by ``min_gap`` in prototype similarity and in similarity
+        to the offline anchor. Nothing when the target's own box overlaps someone (its rank could
+        be a mix-up). Returns the number of new entries."""
+        cfg = self.distractors.config
+        if not cfg.enabled or det is None or target_index is None or len(det) < 2:
+            return 0
+        boxes, j = det.boxes, target_index
+        if _max_overlap_either(boxes[j], np.delete(boxes, j, axis=0)) > self.updater.config.max_overlap:
+            return 0
+        s = cosine_similarity(self.prototype, det.features)
+        a = cosine_similarity(self.updater.anchor, det.features)
+        teach = []
+        for i in range(len(det)):
+            if i == j or s[i] < self.eta_s - cfg.floor_below_eta or s[j] - s[i] < cfg.min_gap or a[i] >= a[j]:
+                continue
+            if whole is not None and not whole[i]:
+                continue
+            if _max_cover(boxes[i], np.delete(boxes, i, axis=0)) > self.updater.config.max_overlap:
+                continue
+            teach.append(i)
+        return self.distractors.teach(det.features[teach], stamp) if teach else 0
+
     def enhance(self, feature: np.ndarray, det: Detections | None, box: np.ndarray,
                 target_index: int | None) -> UpdateDecision:
-        """Gated Eq. 9 with the frame's other candidates as distractors / occluders."""
+        """Gated Eq. 9 with the frame's other candidates as distractors / occluders; never from a
+        feature that the distractor memory explains (gated mode)."""
+        if self.updater.config.gated and self.updater.config.mode != "none":
+            f = np.asarray(feature, dtype=np.float64).reshape(1, -1)
+            if f.shape[1] == self.distractors.dim and self.distractors.explains(f, [self.similarity(f[0])])[0]:
+                self.updater.n_refused += 1
+                return UpdateDecision(False, "known_distractor", self.similarity(f[0]))
         distractor, overlap = None, 0.0
         if det is not None and len(det):
             others = [i for i in range(len(det)) if i != target_index]
@@ -333,6 +381,22 @@ class DetectionStage:
                 distractor = float(s.max())
                 overlap = _max_cover(box, det.boxes[others])
         return self.updater.propose(feature, distractor, overlap)
+
+
+def whole_views(boxes: np.ndarray, image_size: tuple[int, int], aspect: float | None = None,
+                tolerance: float = 2.0) -> np.ndarray:
+    """(N,) bool: boxes (N, 4) [cx, cy, w, h] px that show a whole person -- not cut by the border
+    of the (W, H) image (1 px) and, given the person's learnt ``aspect`` (w / h), with an aspect
+    within ``tolerance`` of it (a box too wide for its height has lost its legs behind a car, a
+    too narrow one half its body behind a wall)."""
+    b = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    x1, y1 = b[:, 0] - b[:, 2] / 2, b[:, 1] - b[:, 3] / 2
+    x2, y2 = b[:, 0] + b[:, 2] / 2, b[:, 1] + b[:, 3] / 2
+    ok = (x1 > 1) & (y1 > 1) & (x2 < image_size[0] - 1) & (y2 < image_size[1] - 1)
+    if aspect is not None:
+        r = b[:, 2] / np.maximum(b[:, 3], 1e-9)
+        ok &= (r >= aspect / tolerance) & (r <= aspect * tolerance)
+    return ok
 
 
 def _scale_ok(box: np.ndarray, ref: np.ndarray, max_scale: float, larger_ok: bool = False) -> bool:
@@ -467,7 +531,8 @@ class OAVATPipeline:
     def __init__(self, config: PipelineConfig, prototype: Prototype, segmenter: Segmenter,
                  descriptor: Descriptor, planner: Planner | None = None) -> None:
         self.config = config
-        self.detection = DetectionStage(segmenter, descriptor, prototype, config.eta_s, config.ema)
+        self.detection = DetectionStage(segmenter, descriptor, prototype, config.eta_s, config.ema,
+                                        config.distractors)
         self.tracking = TrackingStage(config.tracker, config.kalman)
         self.tracking.tracker.appearance = self._appearance
         self.state = TrackStateMachine(config.state)
@@ -611,13 +676,19 @@ class OAVATPipeline:
         box_out, conf, sim, ema = None, 0.0, None, None
 
         snapped = False
+        self.detection.distractors.expire(stamp)
+        img_size = (image_rgb.shape[1], image_rgb.shape[0])
+        whole = None if det is None else whole_views(det.boxes, img_size, self.aspect,
+                                                     cfg.distractors.aspect_tolerance)
+        known = self.detection.known_distractors(det, whole)   # (N,) bool: remembered look-alikes
         if phase == Phase.TRACK:
             z, conf = self.tracking.measure(image_rgb, dt)
             sim = self._frame_sim
             if cfg.snap and det is not None and len(det) and iou_matrix(z, det.boxes)[0].max() < cfg.overlap_iou:
                 # the tracker box sits on no candidate: if the prototype clearly matches one
                 # nearby, the correlation filter drifted -> re-initialise it there
-                res = self.detection.match(det, near=z, radius=cfg.redetect_radius, local_only=True)
+                res = self.detection.match(det, near=z, radius=cfg.redetect_radius, local_only=True,
+                                           allowed=~known)
                 ok = res.index is not None and iou_matrix(z, det.boxes[res.index])[0, 0] >= cfg.snap_min_iou \
                     and _scale_ok(det.boxes[res.index], z, cfg.redetect_max_scale, reach_on)
                 if ok:  # clear winner over *every* other candidate of the frame, not just the local ones
@@ -638,14 +709,15 @@ class OAVATPipeline:
                 ious = iou_matrix(z, det.boxes)[0]
                 jt = int(np.argmax(ious)) if ious.max() >= cfg.overlap_iou else None
                 s_all = cosine_similarity(self.detection.prototype, det.features)
-                k = int(np.argmax(s_all))
+                k = int(np.argmax(np.where(known, -np.inf, s_all)))
                 # compared with the associated instance, else with the raw tracker box (see
                 # switch_requires_instance), and only to a candidate of plausible size
                 s_tracked = float(s_all[jt]) if jt is not None else (sim if sim is not None else 0.0)
                 # with no instance under the tracker box the target has just gone (behind something):
                 # the candidate must be where it could have walked since its last sighting
                 reach_ok = jt is not None or not reach_on or self._reachable(ground, det.boxes[k])
-                if (jt is not None or not cfg.switch_requires_instance) and k != jt and s_all[k] > cfg.eta_s \
+                if (jt is not None or not cfg.switch_requires_instance) and k != jt and not known[k] \
+                        and s_all[k] > cfg.eta_s \
                         and s_all[k] - s_tracked >= cfg.switch_margin \
                         and _scale_ok(det.boxes[k], z, cfg.redetect_max_scale, reach_on) and reach_ok:
                     z = det.candidates[k].box.copy()
@@ -672,7 +744,13 @@ class OAVATPipeline:
                     # the segmenter has not seen an instance under the tracker box for a while:
                     # the filter is locked on background (a pole, a wall) however sharp its peak
                     conf = min(conf, 0.5 * cfg.eta_c)
+                if j is not None and known[j]:
+                    # the tracker box sits on someone seen beside the target before: it drifted
+                    # onto a look-alike (the target went behind someone) -> lost, re-detect
+                    conf = min(conf, 0.5 * cfg.eta_c)
             confident = conf >= cfg.eta_c
+            if confident and j is not None:
+                self.detection.learn_distractors(det, j, stamp, whole)
             if confident:
                 self.tracking.correct(z, conf)
                 if ground is not None:
@@ -713,6 +791,9 @@ class OAVATPipeline:
                     # target was last seen than it could have walked since is not the target
                     reach = np.array([self._reachable(ground, b) for b in det.boxes])
                     allowed = reach if allowed is None else allowed & reach
+                known = self.detection.known_distractors(det, whole)   # on the (amodal) features matched
+                if known.any():
+                    allowed = ~known if allowed is None else allowed & ~known
                 if predicted is not None:   # near the Kalman prediction first ...
                     res = self.detection.match(det, near=predicted, radius=cfg.redetect_radius, local_only=True,
                                                allowed=allowed)

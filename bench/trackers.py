@@ -95,8 +95,9 @@ class _OAVAT:
 
     def __init__(self, augment: bool = True, ema: str = "ema", kalman: str = "confidence",
                  planner: Optional[str] = "full", critic: bool = True, true_box: bool = False,
-                 plan_box_lead: Optional[float] = None) -> None:
+                 plan_box_lead: Optional[float] = None, distractors: bool = True) -> None:
         self.augment, self.ema, self.kalman, self.planner_variant = augment, ema, kalman, planner
+        self.distractors = distractors   # the distractor memory (algorithms/perception/distractors.py)
         self.plan_box_lead = plan_box_lead   # None: PipelineConfig's default
         self.true_box = true_box and planner is not None
         self._planner_factory: Optional[Callable[[], Any]] = None
@@ -125,7 +126,8 @@ class _OAVAT:
         hfov = math.degrees(PinholeCamera(c.image_width, c.image_height, c.fov_diag_deg).hfov_rad)
         cfg = dataclasses.replace(base, augment=self.augment, camera_hfov_deg=hfov,
                                   ema=dataclasses.replace(base.ema, mode=self.ema),
-                                  kalman=dataclasses.replace(base.kalman, mode=self.kalman))
+                                  kalman=dataclasses.replace(base.kalman, mode=self.kalman),
+                                  distractors=dataclasses.replace(base.distractors, enabled=self.distractors))
         if self.plan_box_lead is not None:
             cfg = dataclasses.replace(cfg, plan_box_lead=self.plan_box_lead)
         self.hook = self._planner_factory(world.config.dt) if self._planner_factory else None
@@ -174,6 +176,8 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
     "oavat-no-critic": ("planner without the free-space critic", lambda: _OAVAT(critic=False)),
     "oavat-plan-on-prediction": ("planner conditioned on the prediction itself (plan_box_lead 1)",
                                  lambda: _OAVAT(plan_box_lead=1.0)),
+    "oavat-no-memory": ("without the distractor memory (look-alikes seen beside the target)",
+                        lambda: _OAVAT(distractors=False)),
     "oavat-true-box": ("diagnosis: planner conditioned on the ground-truth box", lambda: _OAVAT(true_box=True)),
 }
 

@@ -19,7 +19,8 @@ import numpy as np
 from algorithms.perception.ema import EMAConfig
 from algorithms.perception.prototype import Prototype, build_prototype
 from algorithms.perception.segmenter import GivenTarget
-from algorithms.pipeline import Detections as StageDetections, DetectionStage, PipelineConfig, calibrated_config
+from algorithms.pipeline import (Detections as StageDetections, DetectionStage, PipelineConfig, calibrated_config,
+                                 whole_views)
 from algorithms.types import Candidate
 from protocol import (CandidateMsg, CategoryLabels, Detections, FrameDecoder, Keys, MessageDecoder,
                       PrototypeUpdate, TrackState)
@@ -138,7 +139,8 @@ class DetectionLogic:
         near = None
         if track is not None and track.phase != "track" and track.box is not None:
             near = np.asarray(track.box, dtype=np.float64)
-        res = self.stage.match(det, near=near)
+        known = self.stage.known_distractors(det, whole_views(det.boxes, pixels.shape[1::-1])) if len(det) else None
+        res = self.stage.match(det, near=near, allowed=None if known is None else ~known)
         h, w = pixels.shape[:2]
         cands = [CandidateMsg(box=tuple(float(v) for v in c.box), score=float(c.score),
                               similarity=float(res.scores[i])) for i, c in enumerate(det.candidates)]
@@ -164,6 +166,10 @@ class DetectionLogic:
         self._last_ema_frame = track.frame_seq
         box = np.asarray(track.box, dtype=np.float64)
         feat, j = self.stage.target_feature(pixels, det, box, 0.5)
+        # the people beside the confidently tracked target are not it: the enhancement (and the
+        # tracking worker's own memory, taught the same way) will refuse them later
+        self.stage.distractors.expire(now)
+        self.stage.learn_distractors(det, j, now, whole_views(det.boxes, pixels.shape[1::-1]) if det else None)
         decision = self.stage.enhance(feat, det, box, j)
         if not decision.applied:
             return []

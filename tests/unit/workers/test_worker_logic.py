@@ -190,3 +190,36 @@ def test_planner_plans_on_the_plan_box_and_faces_the_predicted_box():
     assert msg.status == "active"
     assert msg.waypoints[-1][1] > 0.3, "planned toward the plan box, left of centre (+y)"
     assert msg.look_at[1] < -0.3, "facing the predicted box, right of centre (-y)"
+
+
+def _two_people(people):
+    """(x, upper colour, lower colour) per person, 16 x 60 px each; image and label image."""
+    img = np.zeros((H, W, 3), np.uint8)
+    img[:] = (90, 110, 90)
+    labels = np.zeros((H, W), np.uint8)
+    for k, (x, upper, lower) in enumerate(people, start=1):
+        img[40:100, x - 8:x + 8] = lower
+        img[40:70, x - 8:x + 8] = upper
+        labels[40:100, x - 8:x + 8] = k
+    return img, labels
+
+
+def test_the_detection_worker_remembers_a_look_alike_seen_beside_the_tracked_target():
+    target, look_alike = (50, (240, 80, 80), (200, 40, 40)), (120, (240, 80, 80), (200, 120, 40))
+    best = {}
+    for taught in (True, False):
+        d = DetectionLogic("sim", "hsv").bind(KEYS)
+        d.on_query("target", _cutout(), 0.0)
+        for seq in range(1, 6):   # both in view, the tracking worker confidently on the target
+            img, labels = _two_people([target, look_alike])
+            track = TrackState(phase="track", frame_width=W, frame_height=H, box=(50.0, 70.0, 16.0, 60.0),
+                               confidence=1.0, frame_seq=seq - 1, seq=seq - 1, stamp=(seq - 1) / 15) \
+                if taught and seq > 1 else None
+            lab = CategoryLabels(width=W, height=H, data=labels.tobytes(), frame_seq=seq)
+            d.step(lab, {"frame": _frame(seq, img), "track": track}, seq / 15)
+        img, labels = _two_people([look_alike])   # the target has gone behind something
+        det = _detections(d, 6, img, labels)
+        assert det.candidates[0].similarity > d.eta_s      # a match to the prototype all the same
+        best[taught] = det.best
+    assert len(d.stage.distractors) == 0
+    assert best == {True: None, False: 0}
