@@ -40,7 +40,11 @@ class DistractorConfig:
     ``merge_similarity``: a taught feature this close to an entry refines it (rate ``rate``)
     instead of adding one. ``max_age_s``: entries not seen for this long are forgotten (people
     leave; light changes). ``margin``: a candidate is a known distractor when its best entry
-    similarity exceeds its prototype similarity by more than this. ``aspect_tolerance``: only
+    similarity exceeds its prototype similarity by more than this (0.1: a partial view of the
+    target -- an occluder can hide half of it in a box of plausible aspect -- can come out a
+    little nearer a look-alike than the prototype; a clean view of a taught look-alike scores
+    ~0.97-1.0 against its entry and <= 0.9 against the prototype; closed-loop trace, complex_room
+    seed 2003, margin 0: a 17 %-visible target at 0.74 was vetoed by an entry at 0.80). ``aspect_tolerance``: only
     whole views are taught and vetoed -- not cut by the image border, and with a box aspect
     (w / h) within this factor of the target's learnt one (a walker's stride moves it by 1.5x;
     a person whose legs a car hides is wider than that)."""
@@ -52,7 +56,7 @@ class DistractorConfig:
     merge_similarity: float = 0.95
     rate: float = 0.3
     max_age_s: float = 30.0
-    margin: float = 0.0
+    margin: float = 0.1
     aspect_tolerance: float = 2.0
 
     def __post_init__(self) -> None:

@@ -43,9 +43,12 @@ def test_a_candidate_is_explained_only_when_it_is_more_like_a_distractor_than_th
     m = DistractorMemory(3)
     m.teach(_unit([1, 0, 0])[None], 0.0)
     feats = np.stack([_unit([1, 0.1, 0]), _unit([1, 1, 0])])
-    # cosines to the memory: 0.995 and 0.707
-    assert m.explains(feats, [0.9, 0.9]).tolist() == [True, False]
-    assert DistractorMemory(3, DistractorConfig(margin=0.1)).explains(feats, [0.9, 0.9]).tolist() == [False, False]
+    # cosines to the memory: 0.995 and 0.707; the default margin is 0.1
+    assert m.explains(feats, [0.8, 0.8]).tolist() == [True, False]
+    assert m.explains(feats, [0.9, 0.9]).tolist() == [False, False]   # a near tie is no evidence
+    loose = DistractorMemory(3, DistractorConfig(margin=0.0))
+    loose.teach(_unit([1, 0, 0])[None], 0.0)
+    assert loose.explains(feats, [0.9, 0.9]).tolist() == [True, False]
     off = DistractorMemory(3, DistractorConfig(enabled=False))
     assert off.teach(feats, 0.0) == 0 and off.explains(feats, [0.0, 0.0]).tolist() == [False, False]
 
