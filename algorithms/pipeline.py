@@ -777,7 +777,11 @@ class OAVATPipeline:
             res = None
             if det is not None and len(det):
                 if cfg.amodal_features and phase != Phase.DETECT:
-                    det = self._amodal_features(image_rgb, det)
+                    amodal = self._amodal_features(image_rgb, det)
+                    if whole is not None and amodal is not det:
+                        # described on an extended box: a partial view, never vetoed by the memory
+                        whole = whole & ~np.any(amodal.features != det.features, axis=1)
+                    det = amodal
                 allowed = None
                 if predicted is not None and phase == Phase.PREDICT and math.isfinite(cfg.redetect_max_scale):
                     # shortly after a loss the target cannot have changed size much: a fragment

@@ -46,8 +46,9 @@ class DistractorConfig:
     ~0.97-1.0 against its entry and <= 0.9 against the prototype; closed-loop trace, complex_room
     seed 2003, margin 0: a 17 %-visible target at 0.74 was vetoed by an entry at 0.80). ``aspect_tolerance``: only
     whole views are taught and vetoed -- not cut by the image border, and with a box aspect
-    (w / h) within this factor of the target's learnt one (a walker's stride moves it by 1.5x;
-    a person whose legs a car hides is wider than that)."""
+    (w / h) within this factor of the target's learnt one (a walker's stride widens it by up to
+    ~1.5x; a person whose legs a car hides is twice as wide; the pipeline also never vetoes a
+    candidate it describes on an amodally extended box)."""
 
     enabled: bool = True
     capacity: int = 8
@@ -57,7 +58,7 @@ class DistractorConfig:
     rate: float = 0.3
     max_age_s: float = 30.0
     margin: float = 0.1
-    aspect_tolerance: float = 2.0
+    aspect_tolerance: float = 1.6
 
     def __post_init__(self) -> None:
         if self.capacity < 1:

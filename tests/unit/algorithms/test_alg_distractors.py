@@ -144,3 +144,15 @@ def test_a_look_alike_seen_beside_the_target_is_not_taken_for_it_when_it_hides(e
         assert on_alike == [] and back_on_target and back_on_target[0] == 22
     else:
         assert on_alike and on_alike[0] <= 14     # the best match left once the target is hidden
+
+
+def test_whole_views_are_inside_the_image_and_of_a_plausible_aspect():
+    from algorithms.pipeline import whole_views
+    boxes = np.array([[80.0, 60.0, 20.0, 60.0],    # whole, aspect 0.33
+                      [5.0, 60.0, 20.0, 60.0],     # cut by the left border
+                      [80.0, 100.0, 20.0, 60.0],   # cut by the bottom (120 px image)
+                      [80.0, 60.0, 40.0, 40.0],    # legs hidden: aspect 1.0
+                      [80.0, 60.0, 30.0, 60.0]])   # mid-stride: aspect 0.5
+    assert whole_views(boxes, (160, 120)).tolist() == [True, False, False, True, True]
+    assert whole_views(boxes, (160, 120), aspect=0.35, tolerance=2.0).tolist() == [True, False, False, False, True]
+    assert whole_views(boxes, (160, 120), aspect=0.35, tolerance=1.35).tolist() == [True, False, False, False, False]
