@@ -26,6 +26,9 @@ full frame, among the candidates the target could have walked to since its last 
 (``reach_speed_mps``); a candidate cut off at the bottom (legs behind a car) is described on
 its box extended to the person's aspect (``amodal_features``); a match re-initialises
 tracker and Kalman (reset on re-acquisition).
+Throughout, a distractor memory (``algorithms.perception.distractors``) taught in confident
+TRACK frames with the people seen beside the target vetoes candidates that look more like one
+of them than like the prototype: no re-detection, snap, switch or enhancement on them.
 See algorithms/README.md for where and why this goes beyond the paper.
 Actions: TRACK and PREDICT follow the (filtered / predicted) box with the PID;
 PLAN calls ``planner(image, normalized predicted box)`` (plus ``dt=`` and the box to plan on,
