@@ -387,11 +387,11 @@ class DetectionStage:
 
 
 def whole_views(boxes: np.ndarray, image_size: tuple[int, int], aspect: float | None = None,
-                tolerance: float = 2.0) -> np.ndarray:
+                tolerance: float = DistractorConfig.aspect_tolerance) -> np.ndarray:
     """(N,) bool: boxes (N, 4) [cx, cy, w, h] px that show a whole person -- not cut by the border
     of the (W, H) image (1 px) and, given the person's learnt ``aspect`` (w / h), with an aspect
-    within ``tolerance`` of it (a box too wide for its height has lost its legs behind a car, a
-    too narrow one half its body behind a wall)."""
+    within a factor ``tolerance`` of it (a box too wide for its height has lost its legs behind a
+    car, a too narrow one half its body behind a wall). Pure, vectorised."""
     b = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
     x1, y1 = b[:, 0] - b[:, 2] / 2, b[:, 1] - b[:, 3] / 2
     x2, y2 = b[:, 0] + b[:, 2] / 2, b[:, 1] + b[:, 3] / 2
