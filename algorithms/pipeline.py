@@ -373,9 +373,11 @@ class DetectionStage:
         feature that the distractor memory explains (gated mode)."""
         if self.updater.config.gated and self.updater.config.mode != "none":
             f = np.asarray(feature, dtype=np.float64).reshape(1, -1)
-            if f.shape[1] == self.distractors.dim and self.distractors.explains(f, [self.similarity(f[0])])[0]:
-                self.updater.n_refused += 1
-                return UpdateDecision(False, "known_distractor", self.similarity(f[0]))
+            if f.shape[1] == self.distractors.dim:
+                sim = self.similarity(f[0])
+                if self.distractors.explains(f, [sim])[0]:
+                    self.updater.n_refused += 1
+                    return UpdateDecision(False, "known_distractor", sim)
         distractor, overlap = None, 0.0
         if det is not None and len(det):
             others = [i for i in range(len(det)) if i != target_index]
@@ -683,8 +685,8 @@ class OAVATPipeline:
         img_size = (image_rgb.shape[1], image_rgb.shape[0])
         whole = None if det is None else whole_views(det.boxes, img_size, self.aspect,
                                                      cfg.distractors.aspect_tolerance)
-        known = self.detection.known_distractors(det, whole)   # (N,) bool: remembered look-alikes
         if phase == Phase.TRACK:
+            known = self.detection.known_distractors(det, whole)   # (N,) bool: remembered look-alikes
             z, conf = self.tracking.measure(image_rgb, dt)
             sim = self._frame_sim
             if cfg.snap and det is not None and len(det) and iou_matrix(z, det.boxes)[0].max() < cfg.overlap_iou:
