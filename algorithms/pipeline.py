@@ -582,7 +582,10 @@ class OAVATPipeline:
             if c.mask is None or not b[2] > self.aspect * b[3] * self.config.amodal_tolerance:
                 continue
             top, h_full = b[1] - b[3] / 2, b[2] / self.aspect
-            if top + h_full > h_img:    # the extension would leave the image: stripes would not align
+            if top + h_full > h_img and top <= 1.0:
+                # cut at the top and the bottom (a person seen from very close by): where the
+                # box would start is unknown. Cut at the bottom alone, the extension may run past
+                # the image: the descriptor's stripes follow the extended box there.
                 continue
             ext = Candidate(np.array([b[0], top + h_full / 2, b[2], h_full]), c.mask)
             try:

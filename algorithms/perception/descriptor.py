@@ -15,7 +15,9 @@ Backends
   with hard bins, 0.985 soft). Its cosine scale differs from DINOv3's: see
   ``algorithms.pipeline.calibrated_config`` for the thresholds. Each stripe histogram is normalised to sum 1 and square-rooted, so the
   cosine of two descriptors is the mean Bhattacharyya coefficient of the stripes,
-  in [0, 1]. ~0.15 ms/candidate.
+  in [0, 1]. ~0.15 ms/candidate. The stripes are fractions of the candidate's box even where
+  the box runs past the image's top or bottom (a person extended amodally below the image's
+  edge): the rows outside the image are empty, so the visible stripes stay where they belong.
   It distinguishes instances by clothing colour layout; it does *not* model
   texture or shape, so two people dressed alike are not separable.
 - :class:`Dinov3Descriptor`: official DINOv3 ViT (see ``dinov3.py``) on the
@@ -166,12 +168,17 @@ class HSVStripeDescriptor:
         for i, cand in enumerate(candidates):
             crop, mask = crop_candidate(image_rgb, cand)
             hsv = cv2.cvtColor(np.ascontiguousarray(crop), cv2.COLOR_RGB2HSV)
-            hh = crop.shape[0]
+            # stripes are fractions of the whole box, also where it runs past the image's top or
+            # bottom (an amodally extended person seen from close by): rows outside are empty
+            _, y1, _, y2 = xywh_to_xyxy(cand.box)
+            top = int(np.floor(y1))
+            hh = int(np.ceil(y2)) - top
+            shift = max(top, 0) - top    # rows of the box above the image
             parts = []
             for a, b in zip(self.config.stripes, self.config.stripes[1:]):
                 r0, r1 = int(round(a * hh)), max(int(round(b * hh)), int(round(a * hh)) + 1)
-                r1 = min(r1, hh)
-                if r0 >= hh:
+                r0, r1 = max(r0 - shift, 0), min(r1 - shift, crop.shape[0])
+                if r0 >= r1:
                     parts.append(np.zeros(self._per_stripe))
                     continue
                 parts.append(self._hist(hsv[r0:r1], mask[r0:r1]))

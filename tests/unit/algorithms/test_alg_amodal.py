@@ -188,3 +188,33 @@ def test_a_target_half_hidden_by_a_car_is_re_acquired_on_its_visible_part():
     # learns from this box too, stays near the person's)
     assert reacquired[True][:5] == ["TRACK"] * 5
     assert "TRACK" not in reacquired[False]
+
+
+def _hidden_then_cut_by_the_bottom(i, frame, lab, sprite, mask):
+    """The target stands at the centre (frames 0-9), is hidden behind a wall (10-14), then stands
+    lower in the view (15 on), cut by the image's bottom edge: the top 26 of its 64 rows show."""
+    if 10 <= i < 15:
+        frame[100:230, 120:200] = (120, 110, 100)                  # wall
+        return
+    if i < 10:
+        _paste(frame, lab, sprite, mask, 148)
+        return
+    frame[214:240, 148:172][mask[:26]] = sprite[:26][mask[:26]]
+    lab[214:240, 148:172][mask[:26]] = 1
+
+
+def test_a_target_cut_by_the_image_bottom_is_re_acquired_on_its_whole_box():
+    frames, labels = _standing_scene(30, 7, _hidden_then_cut_by_the_bottom)
+    proto = _reference_prototype()
+    reacquired = {}
+    for on in (True, False):
+        cfg = calibrated_config(PipelineConfig(camera_hfov_deg=70.2, amodal_features=on), DESC.name)
+        p = OAVATPipeline(cfg, proto, SEG, DESC)
+        phases = [p.step(f, 0.1 * k, aux=lab, executed_action=np.zeros(4)).phase.name for k, (f, lab)
+                  in enumerate(zip(frames, labels))]
+        assert phases[9] == "TRACK" and phases[14] != "TRACK"
+        reacquired[on] = phases[15:]
+    # described on its own box, the visible part's stripes put the shirt where the trousers
+    # belong; extended down to the learnt aspect, past the image's edge, the stripes line up
+    assert reacquired[True][:5] == ["TRACK"] * 5
+    assert "TRACK" not in reacquired[False]
