@@ -171,8 +171,11 @@ def test_a_look_alike_too_far_from_the_last_sighting_is_not_re_acquired_at_once(
         PipelineConfig(reach_speed_mps=0.0)
 
 
-def test_a_target_half_hidden_by_a_car_is_re_acquired_on_its_visible_part():
-    frames, labels = _standing_scene(30, 6, _hidden_then_half_hidden)
+def _phases_after_the_wall(bg_seed: int, draw) -> dict[bool, list[str]]:
+    """{amodal_features on / off: the phases from frame 15 on} of a 30-frame ``_standing_scene``
+    whose target is tracked (frames 0-9) and hidden behind a wall (10-14) before ``draw`` shows it
+    partly."""
+    frames, labels = _standing_scene(30, bg_seed, draw)
     proto = _reference_prototype()
     reacquired = {}
     for on in (True, False):
@@ -182,6 +185,11 @@ def test_a_target_half_hidden_by_a_car_is_re_acquired_on_its_visible_part():
                   in enumerate(zip(frames, labels))]
         assert phases[9] == "TRACK" and phases[14] != "TRACK"
         reacquired[on] = phases[15:]
+    return reacquired
+
+
+def test_a_target_half_hidden_by_a_car_is_re_acquired_on_its_visible_part():
+    reacquired = _phases_after_the_wall(6, _hidden_then_half_hidden)
     # the fragment's own stripes put the shirt where the trousers belong; described on its box
     # extended down to the learnt aspect (the car's pixels masked out) it matches at once, and the
     # tracker's appearance term, judged the same way, keeps it (for as long as the aspect, which
@@ -204,16 +212,7 @@ def _hidden_then_cut_by_the_bottom(i, frame, lab, sprite, mask):
 
 
 def test_a_target_cut_by_the_image_bottom_is_re_acquired_on_its_whole_box():
-    frames, labels = _standing_scene(30, 7, _hidden_then_cut_by_the_bottom)
-    proto = _reference_prototype()
-    reacquired = {}
-    for on in (True, False):
-        cfg = calibrated_config(PipelineConfig(camera_hfov_deg=70.2, amodal_features=on), DESC.name)
-        p = OAVATPipeline(cfg, proto, SEG, DESC)
-        phases = [p.step(f, 0.1 * k, aux=lab, executed_action=np.zeros(4)).phase.name for k, (f, lab)
-                  in enumerate(zip(frames, labels))]
-        assert phases[9] == "TRACK" and phases[14] != "TRACK"
-        reacquired[on] = phases[15:]
+    reacquired = _phases_after_the_wall(7, _hidden_then_cut_by_the_bottom)
     # described on its own box, the visible part's stripes put the shirt where the trousers
     # belong; extended down to the learnt aspect, past the image's edge, the stripes line up
     assert reacquired[True][:5] == ["TRACK"] * 5
