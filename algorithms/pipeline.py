@@ -571,11 +571,13 @@ class OAVATPipeline:
             b[3] = b[2] / a
         return b
 
-    def _amodal_features(self, image: np.ndarray, det: Detections) -> Detections:
-        """``det`` with the features of height-truncated, masked candidates replaced by those of
+    def _amodal_features(self, image: np.ndarray, det: Detections) -> tuple[Detections, np.ndarray]:
+        """(``det`` with the features of height-truncated, masked candidates replaced by those of
         their box extended downward to the learnt aspect (same mask: only visible pixels are
-        pooled) when that matches the prototype better. Blocking: one describe per such candidate."""
+        pooled) when that matches the prototype better, (N,) bool: which were replaced).
+        Blocking: one describe per such candidate."""
         feats = det.features
+        extended = np.zeros(len(det), dtype=bool)
         h_img = image.shape[0]
         for j, c in enumerate(det.candidates):
             b = c.box
@@ -594,8 +596,8 @@ class OAVATPipeline:
                 continue
             if self.detection.similarity(f) > self.detection.similarity(feats[j]):
                 feats = feats.copy() if feats is det.features else feats
-                feats[j] = f
-        return det if feats is det.features else Detections(det.candidates, feats)
+                feats[j], extended[j] = f, True
+        return (det if feats is det.features else Detections(det.candidates, feats)), extended
 
     def _reachable(self, ground: GroundTracker, box: np.ndarray) -> bool:
         """The reach gate for one candidate box (its amodal box); True before any sighting."""
@@ -673,7 +675,7 @@ class OAVATPipeline:
             # the tracker's appearance term judges a target half hidden by a car on its visible
             # part too (else a re-acquisition from the amodal feature drops back to PREDICT);
             # the prototype enhancement keeps the segment's own feature
-            self._frame_det = self._amodal_features(image_rgb, det)
+            self._frame_det, _ = self._amodal_features(image_rgb, det)
         if cfg.camera_hfov_deg > 0 and dt > 0 and self._last_action[3] != 0.0 and self.tracking.kalman.initialized:
             # the drone turned by yaw_rate * dt since the last frame (our own command): everything,
             # the target included, moved the other way in the image; the Kalman filter models the
@@ -785,11 +787,9 @@ class OAVATPipeline:
             res = None
             if det is not None and len(det):
                 if cfg.amodal_features and phase != Phase.DETECT:
-                    amodal = self._amodal_features(image_rgb, det)
-                    if whole is not None and amodal is not det:
-                        # described on an extended box: a partial view, never vetoed by the memory
-                        whole = whole & ~np.any(amodal.features != det.features, axis=1)
-                    det = amodal
+                    det, extended = self._amodal_features(image_rgb, det)
+                    if whole is not None:
+                        whole = whole & ~extended   # described on an extended box: a partial view, never vetoed
                 allowed = None
                 if predicted is not None and phase == Phase.PREDICT and math.isfinite(cfg.redetect_max_scale):
                     # shortly after a loss the target cannot have changed size much: a fragment
