@@ -18,13 +18,19 @@
     oavat-plan-on-prediction  the planner conditioned on the world-frame prediction itself
                      (plan_box_lead 1.0, the paper's choice and session 6's default) rather than
                      on the point halfway back to the last sighting
+    oavat-no-memory  without the distractor memory (look-alikes seen beside the target)
+    oavat-commanded-motion  dead-reckons the drone's own motion from the commands it sent rather
+                     than from the vehicle's velocity telemetry (`info["flown"]`; the default
+                     before session 13, wrong whenever an obstacle stopped the drone)
     oavat-true-box   diagnosis, not a tracker: the full pipeline whose planner is conditioned on
                      the ground-truth amodal box (when the target is in front of the camera),
                      what a perfect prediction would give the box condition
 
 A configuration whose parts do not exist yet (e.g. no planner checkpoint) is refused with
 `Unavailable`, never approximated. Each tracker is a policy: `reset(world, obs, info)`, then
-`act(obs, info) -> action (4,)`. Only `oracle` and `oavat-true-box` read the ground truth in `info`.
+`act(obs, info) -> action (4,)`. Only `oracle` and `oavat-true-box` read the ground truth in `info`;
+the pipelines read `info["flown"]`, the drone's own measured motion (what a Tello's velocity
+telemetry gives), for their dead reckoning.
 """
 from __future__ import annotations
 
@@ -95,7 +101,9 @@ class _OAVAT:
 
     def __init__(self, augment: bool = True, ema: str = "ema", kalman: str = "confidence",
                  planner: Optional[str] = "full", critic: bool = True, true_box: bool = False,
-                 plan_box_lead: Optional[float] = None, distractors: bool = True) -> None:
+                 plan_box_lead: Optional[float] = None, distractors: bool = True,
+                 measured_motion: bool = True) -> None:
+        self.measured_motion = measured_motion   # dead reckoning from info["flown"], not the commands
         self.augment, self.ema, self.kalman, self.planner_variant = augment, ema, kalman, planner
         self.distractors = distractors   # the distractor memory (algorithms/perception/distractors.py)
         self.plan_box_lead = plan_box_lead   # None: PipelineConfig's default
@@ -140,7 +148,9 @@ class _OAVAT:
             b = info.get("amodal_box")
             h, w = obs.rgb.shape[:2]
             self.pipe.planner.truth = None if b is None else normalize_box(b, w, h)
-        self.last = self.pipe.step(obs.rgb, obs.stamp, aux=obs.labels)   # the StepResult (bench --trace)
+        # the vehicle's velocity telemetry (None: the pipeline assumes its previous command was flown)
+        flown = np.asarray(info["flown"], dtype=np.float64) if self.measured_motion else None
+        self.last = self.pipe.step(obs.rgb, obs.stamp, aux=obs.labels, executed_action=flown)   # for --trace
         return self.last.action
 
 
@@ -178,6 +188,8 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
                                  lambda: _OAVAT(plan_box_lead=1.0)),
     "oavat-no-memory": ("without the distractor memory (look-alikes seen beside the target)",
                         lambda: _OAVAT(distractors=False)),
+    "oavat-commanded-motion": ("dead reckoning from the commands sent, not the velocity telemetry",
+                               lambda: _OAVAT(measured_motion=False)),
     "oavat-true-box": ("diagnosis: planner conditioned on the ground-truth box", lambda: _OAVAT(true_box=True)),
 }
 

@@ -124,7 +124,12 @@ class PlannedPath(_Base, tag="plan"):
 
 
 class VelocityCommand(_Base, tag="cmd"):
-    """Command actually sent to the vehicle. `source`: "track", "plan", "hover", "land", "idle"."""
+    """Command actually sent to the vehicle. `source`: "track", "plan", "hover", "land", "idle".
+
+    `flown`: the motion the vehicle itself reported when this command was sent (its velocity
+    telemetry, same order, units and signs as the command), or None when it reports none. The
+    tracking worker dead-reckons on it when present (an obstacle that stops the drone makes the
+    command wrong), else on the command. Optional: older senders omit it."""
 
     v_forward: float
     v_lateral: float
@@ -133,6 +138,7 @@ class VelocityCommand(_Base, tag="cmd"):
     source: str
     rc: tuple[int, int, int, int] = (0, 0, 0, 0)
     reason: str = ""
+    flown: Optional[tuple[float, float, float, float]] = None
 
 
 class Health(_Base, tag="health"):

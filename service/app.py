@@ -241,11 +241,19 @@ class GroundStation:
                 rc = self.vehicle.send_velocity(action)
         except Exception as exc:
             log.error("sending the command failed: %s", exc)
+        flown = None
+        try:
+            m = self.vehicle.motion()
+            if m is not None and np.all(np.isfinite(m)) and np.shape(m) == (4,):
+                flown = tuple(float(v) for v in m)
+        except Exception as exc:   # telemetry is a hint for the dead reckoning, never a reason to stop
+            log.warning("reading the vehicle's motion failed: %s", exc)
         now = self.clock()
         self._cmd_seq += 1
         msg = VelocityCommand(v_forward=float(action[0]), v_lateral=float(action[1]),
                               v_vertical=float(action[2]), yaw_rate=float(action[3]), source=source,
-                              rc=rc, reason=reason, seq=self._cmd_seq, stamp=now, frame_seq=cmd.frame_seq)
+                              rc=rc, reason=reason, seq=self._cmd_seq, stamp=now, frame_seq=cmd.frame_seq,
+                              flown=flown)
         self._cmd_pub.put(encode(msg))
         self.last_command = msg
         self._last_command_at = now

@@ -40,6 +40,9 @@ class SourceConfig:
     tello_command_port: int = 8889  # the drone's command port (`oavat sim-tello` uses 8899)
     tello_local_port: int = 8889  # djitellopy's own command socket
     tello_state_port: int = 8890
+    # dead-reckon on the Tello's reported velocities (vgx / vgy / vgz) rather than the commands;
+    # off: their axes and signs on a real Tello are undocumented (see TelloVehicle.motion)
+    tello_motion_telemetry: bool = False
     video_bind: str = "0.0.0.0"  # where to receive the Tello's video
 
     def __post_init__(self) -> None:

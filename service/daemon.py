@@ -88,7 +88,7 @@ def assemble(cfg: ServiceConfig, supervise: bool = True) -> Assembly:
         src = TelloSource(cfg.source.host, drone_port=cfg.source.tello_command_port,
                           local_control_port=cfg.source.tello_local_port, state_port=cfg.source.tello_state_port,
                           video_port=cfg.source.port, video_host=cfg.source.video_bind)
-        vehicle = TelloVehicle(cfg.rc, src)
+        vehicle = TelloVehicle(cfg.rc, src, motion_telemetry=cfg.source.tello_motion_telemetry)
         start = lambda: src.start(lambda f: station_ref[0].submit_frame(f.rgb, f.t_arrival))  # noqa: E731
         stop = src.stop
     else:

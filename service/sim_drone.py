@@ -109,6 +109,11 @@ class SimDrone:
     def battery(self) -> int:
         return int(self._battery)
 
+    def motion(self) -> Optional[np.ndarray]:
+        """What the simulated drone flew in its last step (the world's ``info["flown"]``: the
+        command, unless a limit clipped it or an obstacle stopped it); never blocks."""
+        return np.asarray(self.info.get("flown", (0.0, 0.0, 0.0, 0.0)), dtype=np.float64)
+
     def close(self) -> None:
         self.stop()
 

@@ -27,6 +27,11 @@ class Vehicle(Protocol):
 
     def battery(self) -> int: ...
 
+    def motion(self) -> Optional[np.ndarray]:
+        """The motion the vehicle reports flying now, (4,) [v_forward, v_lateral, v_vertical m/s,
+        yaw_rate rad/s] with the command's signs, or None when it reports none (non-blocking)."""
+        ...
+
     def close(self) -> None: ...
 
 
@@ -59,6 +64,9 @@ class RecordingVehicle:
     def battery(self) -> int:
         return -1
 
+    def motion(self) -> Optional[np.ndarray]:
+        return None   # no hardware: nothing is flown, nothing is measured
+
     def close(self) -> None:
         pass
 
@@ -71,10 +79,12 @@ class TelloVehicle:
     Take-off and landing block until the drone answers (seconds).
     """
 
-    def __init__(self, rc: RcConfig, source) -> None:  # source: TelloSource
+    def __init__(self, rc: RcConfig, source, motion_telemetry: bool = False) -> None:  # source: TelloSource
         self.rc_cfg = rc
         self.source = source
         self.flying = False
+        self.motion_telemetry = motion_telemetry
+        self._yaw_rate = 0.0   # the last commanded yaw rate (rad/s)
 
     @property
     def tello(self):
@@ -85,7 +95,24 @@ class TelloVehicle:
     def send_velocity(self, action: np.ndarray) -> tuple[int, int, int, int]:
         rc = to_rc(action, self.rc_cfg)
         self.tello.send_rc_control(*rc)
+        self._yaw_rate = rc[3] / 100.0 * self.rc_cfg.full_scale_yaw
         return rc
+
+    def motion(self) -> Optional[np.ndarray]:
+        """With ``motion_telemetry``: the state packet's vgx, vgy, vgz (dm/s; read as forward,
+        right, down, the `oavat sim-tello` emulator's axes) and the commanded yaw rate (the
+        packet's integer yaw degrees are too coarse to differentiate at 30 Hz). Off (None) by
+        default: DJI documents neither the axes nor the signs of vgx / vgy, and users report
+        forward flight reading negative vgx (DJITelloPy issue #96); check them on your
+        airframe before relying on them. None too before the first state packet."""
+        if not self.motion_telemetry or self.source.tello is None:
+            return None
+        try:
+            st = self.tello.get_current_state()
+            vx, vy, vz = (float(st[k]) / 10.0 for k in ("vgx", "vgy", "vgz"))
+        except Exception:  # no state packet yet, or a malformed one
+            return None
+        return np.array([vx, vy, -vz, self._yaw_rate])
 
     def takeoff(self) -> None:
         self.tello.takeoff()

@@ -8,7 +8,11 @@ Ground truth per step (the `info` dict):
   target gives exactly 1.0 and pixels cut by the image border do not count as occluded;
   visible_pixels, unoccluded_pixels, visible (paper's rule), amodal_box ([cx, cy, w, h] px, None
   behind the camera), reward, collided (this step), collisions (steps with a contact so far),
-  step (steps taken), invisible_streak, drone_pose (x, y, z, yaw), target_pose (x, y, yaw).
+  step (steps taken), invisible_streak, drone_pose (x, y, z, yaw), target_pose (x, y, yaw),
+  flown: the motion the drone actually made during the last step as a command (4,)
+  [v_f, v_l m/s, v_z m/s, yaw_rate rad/s] (zeros after reset): what a Tello's velocity telemetry
+  reports; it differs from the command sent when a limit clipped it or an obstacle stopped the
+  drone (it slides along obstacles).
 Randomness: one numpy Generator per episode, seeded by reset(seed), so a seed replays bit for bit.
 """
 
@@ -24,7 +28,7 @@ import numpy as np
 from sim.camera import CameraPose, Intrinsics, bearing_and_range
 from sim.collision import obstacle_array
 from sim.config import WorldConfig
-from sim.drone import DroneLimits, DronePose, step_drone
+from sim.drone import DroneLimits, DronePose, step_drone, world_to_command
 from sim.maps import get_map
 from sim.metrics import EpisodeStats, is_terminated, is_truncated, is_visible, next_invisible_streak, step_reward
 from sim.occupancy import OccupancyGrid, rasterize
@@ -168,6 +172,7 @@ class TrackingWorld:
         self._stats = EpisodeStats()
         self._sync_bodies()
         obs, info = self._observe(collided=False)
+        info["flown"] = (0.0, 0.0, 0.0, 0.0)
         return obs, info
 
     def step(self, action: np.ndarray) -> tuple[Observation, float, bool, bool, dict]:
@@ -180,11 +185,16 @@ class TrackingWorld:
         tgt = (self._walkers[0].state.x, self._walkers[0].state.y)
         for w in self._walkers[1:]:
             w.step(dt, rng, other=tgt)
+        before = self._drone
         self._drone, collided, _ = step_drone(self._drone, action, dt, self.limits, self._boxes)
         self._collisions += int(collided)
         self._step += 1
         self._sync_bodies()
         obs, info = self._observe(collided)
+        d = self._drone
+        flown = world_to_command((d.x - before.x) / dt, (d.y - before.y) / dt, (d.z - before.z) / dt,
+                                 math.remainder(d.yaw - before.yaw, 2 * math.pi) / dt, before.yaw)
+        info["flown"] = tuple(float(v) for v in flown)
         reward = info["reward"]
         self._streak = next_invisible_streak(self._streak, info["visible"])
         info["invisible_streak"] = self._streak

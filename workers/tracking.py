@@ -12,10 +12,11 @@ segmenter and descriptor itself:
 - the prototype is the detection worker's: a new target version starts over, EMA updates (made
   there, off this hot path) replace the vector; this worker never updates it itself. The
   detection worker republishes its prototype every second, so a restarted tracker picks it up;
-- the command the service actually sent (`cmd/velocity`) drives the pipeline's ego-motion
-  compensation (the yaw in the Kalman box, the dead reckoning of the world-frame coasting), not
-  the pipeline's own (unused) action; while coasting the published box is the pipeline's
-  prediction (world-frame when `PipelineConfig.ground_coast` is on).
+- the motion the vehicle reported flying (`VelocityCommand.flown` on `cmd/velocity`), else the
+  command the service actually sent, drives the pipeline's ego-motion compensation (the yaw in
+  the Kalman box, the dead reckoning of the world-frame coasting), not the pipeline's own
+  (unused) action; while coasting the published box is the pipeline's prediction (world-frame
+  when `PipelineConfig.ground_coast` is on).
 
 Publishes one `TrackState` per frame.
 """
@@ -112,9 +113,15 @@ class TrackingLogic:
             dets = to_frame_detections(det_msg, self.pipeline.detection.prototype.size)
             self._used_det = det_msg.frame_seq
         cmd: Optional[VelocityCommand] = latest.get("command")
-        # what the vehicle was last told to fly (hover, idle and land carry their own zeros): the
-        # ego-motion the Kalman box and the world-frame coasting must take out
-        flown = np.zeros(4) if cmd is None else np.array([cmd.v_forward, cmd.v_lateral, cmd.v_vertical, cmd.yaw_rate])
+        # the ego-motion the Kalman box and the world-frame coasting must take out: what the
+        # vehicle reported flying when the last command went out, else what it was told to fly
+        # (hover, idle and land carry their own zeros)
+        if cmd is None:
+            flown = np.zeros(4)
+        elif cmd.flown is not None:
+            flown = np.array(cmd.flown, dtype=np.float64)
+        else:
+            flown = np.array([cmd.v_forward, cmd.v_lateral, cmd.v_vertical, cmd.yaw_rate])
         res = self.pipeline.step(pixels, header.stamp, detections=dets, executed_action=flown)
         kf = self.pipeline.tracking.kalman
         coasting = res.phase.value in ("predict", "plan") and res.predicted_box is not None

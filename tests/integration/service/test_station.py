@@ -43,7 +43,12 @@ def test_station_with_workers_survives_sigkill_and_refuses_bad_credentials():
         st, sup = asm.station, asm.station.supervisor
         bus = BusConfig(mode="client", connect=cfg.listen)
         sources: list[tuple[float, str, str]] = []
-        st.on_command = lambda msg, action: sources.append((time.monotonic(), msg.source, msg.reason))
+        flown: list = []
+
+        def on_command(msg, action):
+            sources.append((time.monotonic(), msg.source, msg.reason))
+            flown.append(msg.flown)
+        st.on_command = on_command
         await st.start()
         try:
             await wait_for(lambda: all(w.state == "running" for w in sup.workers.values()), 60, "workers up")
@@ -71,6 +76,9 @@ def test_station_with_workers_survives_sigkill_and_refuses_bad_credentials():
             await asyncio.to_thread(asm.start_source)
             await wait_for(lambda: any(src == "track" for _, src, _ in sources), 30, "tracking commands")
             assert st._decoders["track"].total >= 2
+            # every command carries what the simulated drone reported flying (the tracking
+            # worker dead-reckons on it)
+            assert all(f is not None and len(f) == 4 for f in flown)
 
             # SIGKILL the tracking worker mid-run
             victim = sup.workers["tracking"]
@@ -90,6 +98,7 @@ def test_station_with_workers_survives_sigkill_and_refuses_bad_credentials():
             assert max(gaps) < 0.5, f"command gap {max(gaps):.2f} s"
             assert any(src == "hover" and "stale" in reason for _, src, reason in after), "hovered while stale"
             assert victim.restarts == 1
+            assert any(any(abs(v) > 1e-3 for v in f) for f in flown), "the drone flew, and said so"
         finally:
             await asyncio.to_thread(asm.stop_source)
             await st.stop()

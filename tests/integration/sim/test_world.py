@@ -78,6 +78,22 @@ def test_drive_into_wall_never_crosses_and_counts(room):
     assert room.state.drone.y > -1.0  # slid north along the wall (lateral -0.5 = left = north when facing east)
 
 
+def test_flown_is_the_command_in_free_space_and_what_the_wall_let_through(room):
+    from sim.drone import clip_action
+    _, info = room.reset(seed=1)
+    assert info["flown"] == (0.0, 0.0, 0.0, 0.0)
+    room.place_drone(2.0, -1.0, 1.6, 0.0)  # facing east, the wall is at x = 5
+    a = np.array([0.8, -0.3, 0.2, 0.4])
+    _, _, _, _, info = room.step(a)
+    assert not info["collided"]
+    assert np.allclose(info["flown"], clip_action(a, room.limits), atol=1e-9)
+    room.place_drone(5.0 - room.config.drone_radius - 1e-3, -1.0, 1.6, 0.0)  # at the wall
+    _, _, _, _, info = room.step(np.array([0.8, -0.3, 0.0, 0.0]))
+    assert info["collided"]
+    fwd, lat = info["flown"][:2]
+    assert abs(fwd) < 0.05 and lat == pytest.approx(-0.3, abs=0.05), "stopped ahead, slid to the left"
+
+
 def test_fifty_invisible_steps_terminate(room):
     room.reset(seed=2)
     room.place_drone(4.75, 0.0, 1.6, 0.0)  # nose against the east wall: nothing can be in view

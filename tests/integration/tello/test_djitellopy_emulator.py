@@ -101,6 +101,32 @@ def test_connect_battery_video_rc_land(emulator, djitellopy_ports):
     assert not [t.name for t in threading.enumerate() if t.name in (f"h264-decoder-{port}", f"udp-h264-{port}")]
 
 
+def test_the_tello_vehicle_reads_its_motion_from_the_state_packets(emulator, djitellopy_ports):
+    from service.config import RcConfig
+    from service.vehicle import TelloVehicle
+    control_port, state_port = djitellopy_ports
+    src = TelloSource("127.0.0.1", drone_port=emulator.port, local_control_port=control_port,
+                      state_port=state_port, video_port=emulator.config.video_port, video_host="127.0.0.1")
+    vehicle, plain = TelloVehicle(RcConfig(), src, motion_telemetry=True), TelloVehicle(RcConfig(), src)
+    try:
+        assert vehicle.motion() is None   # not connected yet
+        src.connect()
+        vehicle.takeoff()
+        assert wait_until(lambda: vehicle.tello.get_height() >= 70)
+        for _ in range(15):   # 1.5 s of "forward 0.5 m/s, right 0.3 m/s, turning right"
+            vehicle.send_velocity(np.array([0.5, 0.3, 0.0, 0.35]))
+            time.sleep(0.1)
+        m = vehicle.motion()
+        assert m is not None and m.shape == (4,)
+        assert m[0] == pytest.approx(0.5, abs=0.11) and m[1] == pytest.approx(0.3, abs=0.11)  # dm/s packets
+        assert abs(m[2]) <= 0.1 and m[3] == pytest.approx(0.35, abs=0.02)
+        assert plain.motion() is None, "off by default (a real Tello's axes are undocumented)"
+        vehicle.send_velocity(np.zeros(4))
+        vehicle.land()
+    finally:
+        src.stop()
+
+
 def test_djitellopy_own_frame_read(djitellopy_ports):
     """djitellopy's BackgroundFrameRead (FFmpeg udp demuxer) also decodes the stream; RGB."""
     from djitellopy import Tello

@@ -17,7 +17,7 @@ def _example(t):
                            confidence=0.9, kalman=tuple(range(8)), events=["detect->track"]),
         p.PlannedPath: dict(plan_id=1, waypoints=[(0.5, 0.1), (1.0, 0.3)]),
         p.VelocityCommand: dict(v_forward=0.1, v_lateral=0, v_vertical=0, yaw_rate=0.2,
-                                source="track", rc=(0, 10, 0, 20)),
+                                source="track", rc=(0, 10, 0, 20), flown=(0.1, 0.0, 0.0, 0.15)),
         p.Health: dict(worker="tracking", pid=1),
         p.Telemetry: dict(vehicle="tello", lifecycle="running", phase="track", armed=True, flying=False,
                           workers={"tracking": "alive"}),
@@ -35,6 +35,13 @@ def test_round_trip_every_message(msg_type):
     assert out == msg
     assert out.v == p.SCHEMA_VERSION and out.frame_seq == 7
     assert dec.total == 0
+
+
+def test_a_command_from_an_older_sender_has_no_flown_motion():
+    raw = msgspec.msgpack.decode(p.encode(_example(p.VelocityCommand)))
+    del raw["flown"]
+    out = p.MessageDecoder(p.VelocityCommand).decode(msgspec.msgpack.encode(raw))
+    assert out is not None and out.flown is None and out.yaw_rate == 0.2
 
 
 def test_malformed_bytes_are_dropped_and_counted(caplog):

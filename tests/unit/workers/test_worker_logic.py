@@ -113,6 +113,31 @@ def test_tracking_publishes_the_world_frame_prediction_while_the_target_is_hidde
     assert abs(st.plan_box[0] - st.box[0]) > 2, "the prediction walked on from the last sighting"
 
 
+def test_tracking_dead_reckons_on_the_motion_the_vehicle_reports_not_the_command():
+    from protocol import VelocityCommand
+    d = DetectionLogic("sim", "hsv").bind(KEYS)
+    _, _, outs = d.on_query("target", _cutout(), 0.0)
+    from algorithms.pipeline import PipelineConfig
+    t = TrackingLogic(PipelineConfig(camera_hfov_deg=70.2)).bind(KEYS)
+    t.on_event("prototype", outs[0][1], 0.0)
+    for seq in range(1, 13):
+        img, labels = _scene(70 + 3 * seq)
+        t.step(_frame(seq, img), {"detections": _detections(d, seq, img, labels)}, seq / 15)
+    blank = np.full((H, W, 3), (90, 110, 90), np.uint8)
+    # told to turn right and fly forward, but it reports hovering (e.g. pressed against a wall)
+    stuck = VelocityCommand(v_forward=0.5, v_lateral=0.0, v_vertical=0.0, yaw_rate=0.8, source="track",
+                            flown=(0.0, 0.0, 0.0, 0.0))
+    x0 = None
+    for seq in range(13, 25):
+        (_, st), = t.step(_frame(seq, blank), {"command": stuck}, seq / 15)
+        x0 = st.box[0] if x0 is None else x0
+    odo = t.pipeline.odometry
+    assert (odo.x, odo.y, odo.yaw) == (0.0, 0.0, 0.0), "dead reckoning followed the reported motion"
+    # no turn was flown: only the target's own walk (rightward) moves its prediction; the same
+    # scene with the turn flown drifts it left (test above)
+    assert st.box[0] > x0 + 5
+
+
 def test_detections_with_features_of_another_size_are_refused():
     d = DetectionLogic("sim", "hsv").bind(KEYS)
     _, _, outs = d.on_query("target", _cutout(), 0.0)
