@@ -105,6 +105,9 @@ class PipelineConfig:
     #                                    vanished target): a candidate's ground point within this speed x
     #                                    the time since the last sighting, + 3 sigma of range / bearing
     #                                    noise (world-frame coasting only; inf = off)
+    reach_cut_boxes: bool = True       # a box cut by the image's top / bottom edge gives only an upper
+    #                                    bound of the range: reachable if any nearer point on its line of
+    #                                    sight is (a walker come within ~1.3 m, seen chest-down, was refused)
     measure_with_segment: bool = False # TRACK: the associated, unoccluded instance box is the measurement
     size_from_instance: bool = True    # TRACK: ... only its size (the correlation filter's scale lags;
     #                                    measure_with_segment takes precedence)
@@ -128,6 +131,11 @@ class PipelineConfig:
     amodal_tolerance: float = 1.35
     amodal_aspect_init: float = 0.35   # w / h of a standing person, until one is measured
     amodal_aspect_rate: float = 0.1    # EMA rate of the aspect estimate per clean measurement
+    # only views within amodal_tolerance of the current estimate teach it: a box inside the image
+    # that overlaps nobody can still be cut by an obstacle (legs behind a car: w / h 0.9 against a
+    # walker's 0.3-0.5), and learning those drifted the aspect to 0.7, after which the same cut
+    # views no longer looked cut (False: every clean view teaches it, before session 13)
+    amodal_aspect_gated: bool = True
     switch_requires_instance: bool = False  # True: only while the tracker box is on a segmented instance
     switch_margin: float = 0.15        # TRACK: re-acquire on another candidate that beats the tracked one's
     #                                    prototype similarity by this much (inf = never)
@@ -600,12 +608,16 @@ class OAVATPipeline:
         return (det if feats is det.features else Detections(det.candidates, feats)), extended
 
     def _reachable(self, ground: GroundTracker, box: np.ndarray) -> bool:
-        """The reach gate for one candidate box (its amodal box); True before any sighting."""
-        return ground.reachable(self.amodal(box), self.odometry, self.config.reach_speed_mps)
+        """The reach gate for one candidate box (its amodal box; cut by the image's top or bottom
+        edge, its range is only an upper bound); True before any sighting."""
+        y1, y2 = box[1] - box[3] / 2, box[1] + box[3] / 2
+        cut = self.config.reach_cut_boxes and (y1 <= 1.0 or y2 >= ground.camera.height - 1.0)
+        return ground.reachable(self.amodal(box), self.odometry, self.config.reach_speed_mps, cut=cut)
 
     def _learn_aspect(self, det: Detections, j: int, image_size: tuple[int, int]) -> None:
         """Update the aspect from instance j when it is clean: not cut by the border of the
-        (W, H) image and not overlapping another instance (then its box is the whole person)."""
+        (W, H) image, not overlapping another instance and (``amodal_aspect_gated``) of an
+        aspect within ``amodal_tolerance`` of the current estimate (then its box is the whole person)."""
         b = det.boxes[j]
         others = np.delete(det.boxes, j, axis=0)
         if len(others) and _max_overlap_either(b, others) > 0.0:
@@ -613,8 +625,12 @@ class OAVATPipeline:
         x1, y1, x2, y2 = xywh_to_xyxy(b)
         if x1 <= 1 or y1 <= 1 or x2 >= image_size[0] - 1 or y2 >= image_size[1] - 1:
             return
-        r = self.config.amodal_aspect_rate
-        self.aspect = float(np.clip((1 - r) * self.aspect + r * b[2] / b[3], 0.1, 3.0))
+        cfg = self.config
+        ratio = b[2] / b[3]
+        if cfg.amodal_aspect_gated and not self.aspect / cfg.amodal_tolerance <= ratio <= self.aspect * cfg.amodal_tolerance:
+            return   # cut by something that is not a segmented instance (an obstacle), or not the whole body
+        r = cfg.amodal_aspect_rate
+        self.aspect = float(np.clip((1 - r) * self.aspect + r * ratio, 0.1, 3.0))
 
     def _ground_for(self, image: np.ndarray) -> GroundTracker | None:
         """The world-frame coasting filter (None when off; see PipelineConfig.ground_coast)."""

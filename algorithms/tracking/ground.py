@@ -42,6 +42,7 @@ from algorithms.tracking.kalman import sigma2
 __all__ = ["Odometry", "GroundConfig", "GroundTracker", "camera_from_hfov"]
 
 GROUND_MODES = ("linear", "confidence")
+MIN_RANGE_M = 0.3   # nearest a person can stand to the camera (a box cut by the image edge: see reachable)
 
 
 @dataclass
@@ -171,16 +172,27 @@ class GroundTracker:
     def clear(self) -> None:
         self._kf, self._seen, self._since_s = None, None, 0.0
 
-    def reachable(self, box_px: np.ndarray, odom: Odometry, speed_mps: float) -> bool:
+    def reachable(self, box_px: np.ndarray, odom: Odometry, speed_mps: float, cut: bool = False) -> bool:
         """Whether a person in ``box_px`` could be the target: their ground point lies within
         ``speed_mps`` x (time since the last measurement) of the last measured point, widened by
         three standard deviations of the box-to-ground measurement noise along / across the line
-        of sight (a range from a box height is poor, a bearing is good). True before any
-        measurement. Pure; does not change the filter."""
+        of sight (a range from a box height is poor, a bearing is good). ``cut``: the box is cut
+        by the image's top or bottom edge, so its height is a lower bound and the range from it
+        only an upper bound: the person may stand anywhere on the line of sight nearer than that
+        (down to ``MIN_RANGE_M``), and the point of that segment nearest the last sighting is
+        tested. True before any measurement. Pure; does not change the filter."""
         if self._seen is None:
             return True
         z = self.measure(box_px, odom)
-        los = z - np.array([odom.x, odom.y])
+        drone = np.array([odom.x, odom.y])
+        if cut:
+            far = z - drone
+            r_far = float(np.hypot(*far))
+            if r_far > MIN_RANGE_M:
+                u = far / r_far
+                r = float(np.clip((self._seen - drone) @ u, MIN_RANGE_M, r_far))
+                z = drone + r * u
+        los = z - drone
         along, across = self._noise_std(max(float(np.hypot(*los)),
                                             float(np.hypot(*(self._seen - np.array([odom.x, odom.y])))), 1e-6))
         u = los / max(float(np.hypot(*los)), 1e-6)
