@@ -48,6 +48,18 @@ def test_the_aspect_is_learnt_only_from_clean_instance_boxes():
     det = Detections([Candidate(np.array([75.0, 90.0, 30.0, 60.0]), cut)], np.zeros((1, DESC.dim), np.float32))
     p._learn_aspect(det, 0, (160, 120))
     assert np.isclose(p.aspect, 21.0 / 60.0)
+    legs_hidden = np.zeros((120, 160), bool)
+    legs_hidden[30:60, 60:87] = True                            # inside the image, overlaps nobody, but a
+    det = Detections([Candidate(np.array([73.5, 45.0, 27.0, 30.0]), legs_hidden)],   # car hides the legs
+                     np.zeros((1, DESC.dim), np.float32))
+    p._learn_aspect(det, 0, (160, 120))
+    assert np.isclose(p.aspect, 21.0 / 60.0), "a view 2.6x wider than the learnt aspect is not a whole body"
+    turned = Detections([Candidate(np.array([70.0, 60.0, 24.0, 60.0]), mask)], np.zeros((1, DESC.dim), np.float32))
+    p._learn_aspect(turned, 0, (160, 120))                      # within 1.35x: the walker's own change
+    assert np.isclose(p.aspect, 24.0 / 60.0)
+    ungated = _pipeline(amodal_aspect_rate=1.0, amodal_aspect_gated=False)
+    ungated._learn_aspect(det, 0, (160, 120))
+    assert np.isclose(ungated.aspect, 27.0 / 30.0)
 
 
 def test_similarity_thresholds_follow_the_descriptor():

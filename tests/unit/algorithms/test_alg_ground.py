@@ -147,6 +147,21 @@ def test_a_look_alike_farther_than_the_target_could_have_walked_is_not_reachable
     assert g.reachable(beside, odom, 0.1)
 
 
+def test_a_box_cut_by_the_image_edge_is_reachable_anywhere_nearer_on_its_line_of_sight():
+    cam = camera_from_hfov(160, 120, 70.2)
+    g, odom = GroundTracker(cam), Odometry()
+    g.update(_person_box(cam, 1.2, 0.0), 1.0, odom)                  # seen 1.2 m ahead, then lost
+    g.predict(0.1, coasting=True)
+    # the same person 1.2 m ahead, the image's bottom edge cutting all but 40 px of their 162:
+    # the range from that height reads 4.9 m
+    whole = _person_box(cam, 1.2, 0.0)
+    cut_view = np.array([whole[0], 120.0 - 20.0, whole[2], 40.0])
+    assert not g.reachable(cut_view, odom, 2.0)
+    assert g.reachable(cut_view, odom, 2.0, cut=True)
+    aside = np.array([whole[0] + 60.0, 100.0, whole[2], 40.0])       # 28 deg off that line: still refused
+    assert not g.reachable(aside, odom, 2.0, cut=True)
+
+
 def test_the_planner_point_lies_between_the_last_sighting_and_the_prediction():
     cam = camera_from_hfov(160, 120, 70.2)
     g = GroundTracker(cam, GroundConfig(velocity_tau_s=1e9))
