@@ -51,7 +51,7 @@ def run_episode(tracker: str, map_name: str, seed: int, max_steps: int) -> np.nd
     """(N, 4) rows of `COLUMNS` for the TRACK steps of one lock-step episode (blocking)."""
     rows: list[tuple[float, float, float, float]] = []
 
-    def record(policy, info: dict) -> None:
+    def record(policy, info: dict, obs) -> None:
         res, sot = policy.last, policy.pipe.tracking.tracker
         if res.phase.name == "TRACK" and sot.last_similarity is not None:
             rows.append((float(sot.last_psr), float(sot.last_similarity), float(res.confidence),

@@ -114,12 +114,12 @@ def _predicted_world(policy, start: tuple) -> tuple[float, float]:
 
 def run_episode(tracker: str, map_name: str, episode: int, seed: int, max_steps: int,
                 trace: bool = False, failures: bool = False,
-                on_step: Optional[Callable[[Any, dict], None]] = None) -> EpisodeResult:
+                on_step: Optional[Callable[[Any, dict, Any], None]] = None) -> EpisodeResult:
     """One lock-step episode (blocking; ~5-20 s on one core); ``trace`` records `TRACE_COLUMNS`;
     ``failures`` also classifies a failed episode (`bench.failures`) and keeps its frames around
     the loss (a ring buffer of the last frames: the loss lies at most ``lost_steps`` back);
-    ``on_step(policy, info)`` is called after every action, before the world steps (``info``: the
-    ground truth of the frame the policy just saw)."""
+    ``on_step(policy, info, obs)`` is called after every action, before the world steps (``obs``,
+    ``info``: the frame the policy just saw and its ground truth)."""
     from collections import deque
 
     from sim import TrackingWorld, WorldConfig
@@ -137,7 +137,7 @@ def run_episode(tracker: str, map_name: str, episode: int, seed: int, max_steps:
         while True:
             action = policy.act(obs, info)
             if on_step is not None:
-                on_step(policy, info)
+                on_step(policy, info, obs)
             if trace:
                 res.trace.append(_trace_row(info["step"], policy, info, action))
             if failures:

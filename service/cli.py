@@ -18,6 +18,7 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("bench", "prototype"): ("bench.prototype_sep:main", "prototype separation: similarity to target vs distractors (Fig. 4c)"),
     ("bench", "perception"): ("bench.perception:main", "CPU speed of tracker, detection and descriptors"),
     ("bench", "confidence"): ("bench.confidence:main", "does the tracker's confidence flag off-target boxes (AUC)"),
+    ("bench", "candidates"): ("bench.candidates:main", "what re-detection saw, step by step, in one episode"),
     ("prototype", "build"): ("service.prototype_cli:main", "build a target prototype from reference images"),
     ("eval-video",): ("bench.eval_video:main", "passive evaluation on videos with ground-truth boxes"),
     ("planner", "collect"): ("bench.planner.collect:main", "generate the planning data set"),
