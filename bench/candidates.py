@@ -27,7 +27,7 @@ from typing import Any, Optional
 import numpy as np
 
 from bench import track
-from bench.trackers import TRACKERS, Unavailable, make_tracker
+from bench.trackers import require_pipeline_tracker
 
 
 def _cut_edges(box: np.ndarray, width: int, height: int) -> str:
@@ -113,16 +113,11 @@ def main(argv: Optional[list[str]] = None) -> int:
     p.add_argument("--max-steps", type=int, default=500)
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
-    if args.tracker not in TRACKERS or not args.tracker.startswith("oavat"):
-        p.error(f"--tracker must be an oavat pipeline configuration, got {args.tracker!r}")
     if args.map not in MAP_NAMES:
         p.error(f"unknown map {args.map!r}; known: {', '.join(MAP_NAMES)}")
     if not 0 <= args.first <= args.last:
         p.error("need 0 <= --from <= --to")
-    try:
-        make_tracker(args.tracker)
-    except Unavailable as exc:
-        print(f"oavat bench candidates: tracker {args.tracker!r} is not available: {exc}", file=sys.stderr)
+    if not require_pipeline_tracker(p, args.tracker):
         return 2
     rows = replay(args.tracker, args.map, args.seed, args.first, args.last, args.max_steps)
     if not rows:

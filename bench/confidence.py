@@ -34,7 +34,7 @@ import numpy as np
 
 from algorithms.pipeline import appearance_sim_low
 from bench import track
-from bench.trackers import TRACKERS, Unavailable, make_tracker
+from bench.trackers import require_pipeline_tracker
 
 COLUMNS = ("psr", "similarity", "confidence", "on_target")
 QUANTILES = (0.05, 0.1, 0.25, 0.5, 0.75)
@@ -142,17 +142,12 @@ def main(argv: Optional[list[str]] = None) -> int:
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
     maps = [m for m in args.maps.split(",") if m]
-    if args.tracker not in TRACKERS or not args.tracker.startswith("oavat"):
-        p.error(f"--tracker must be an oavat pipeline configuration, got {args.tracker!r}")
     for m in maps:
         if m not in MAP_NAMES:
             p.error(f"unknown map {m!r}; known: {', '.join(MAP_NAMES)}")
     if args.episodes < 1 or args.max_steps < 1 or args.jobs < 1:
         p.error("--episodes, --max-steps and --jobs must be >= 1")
-    try:
-        make_tracker(args.tracker)
-    except Unavailable as exc:
-        print(f"oavat bench confidence: tracker {args.tracker!r} is not available: {exc}", file=sys.stderr)
+    if not require_pipeline_tracker(p, args.tracker):
         return 2
     tasks = [(args.tracker, m, args.seed + i, args.max_steps) for m in maps for i in range(args.episodes)]
     print(f"running {len(tasks)} episodes of {args.tracker} on {args.jobs} processes", flush=True)

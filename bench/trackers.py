@@ -194,6 +194,21 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
 }
 
 
+def require_pipeline_tracker(parser, name: str) -> bool:
+    """CLI check for the tools that read the pipeline's insides (`oavat bench confidence`,
+    `oavat bench candidates`): ``parser.error`` (exit 2) unless ``name`` is an oavat pipeline
+    configuration; False, with the reason on stderr, when its parts are not available."""
+    import sys
+    if name not in TRACKERS or not name.startswith("oavat"):
+        parser.error(f"--tracker must be an oavat pipeline configuration, got {name!r}")
+    try:
+        make_tracker(name)
+    except Unavailable as exc:
+        print(f"{parser.prog}: tracker {name!r} is not available: {exc}", file=sys.stderr)
+        return False
+    return True
+
+
 def make_tracker(name: str) -> TrackerPolicy:
     """Build a named tracker; ValueError if unknown, Unavailable if its parts are missing."""
     if name not in TRACKERS:

@@ -194,7 +194,7 @@ class GroundTracker:
                 z = drone + r * u
         los = z - drone
         along, across = self._noise_std(max(float(np.hypot(*los)),
-                                            float(np.hypot(*(self._seen - np.array([odom.x, odom.y])))), 1e-6))
+                                            float(np.hypot(*(self._seen - drone))), 1e-6))
         u = los / max(float(np.hypot(*los)), 1e-6)
         d = z - self._seen
         d_along, d_across = float(d @ u), float(d[0] * -u[1] + d[1] * u[0])
