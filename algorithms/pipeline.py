@@ -59,7 +59,7 @@ from algorithms.tracking.ground import GroundConfig, GroundTracker, Odometry, ca
 from algorithms.tracking.kalman import ConfidenceKalman, KalmanConfig
 from algorithms.tracking.sot import DCFConfig, DCFTracker
 from algorithms.tracking.state_machine import Phase, StateMachineConfig, Transition, TrackStateMachine
-from algorithms.types import Candidate, iou_matrix, normalize_box, validate_image, xywh_to_xyxy
+from algorithms.types import Candidate, iou_matrix, normalize_box, validate_action, validate_image, xywh_to_xyxy
 
 __all__ = [
     "PipelineConfig", "Detections", "DetectionStage", "TrackingStage", "TrackOutput", "StepResult",
@@ -557,6 +557,7 @@ class OAVATPipeline:
         self._n = 0
         self._unassociated = 0
         self._last_action = np.zeros(4)
+        self._flown: np.ndarray | None = None
         self.odometry = Odometry()
         self.ground: GroundTracker | None = None   # made on the first frame (needs the image size)
         self._approach_left: float | None = None   # m still to fly toward the last-seen position (PLAN)
@@ -669,11 +670,10 @@ class OAVATPipeline:
         self._n += 1
         cfg = self.config
         phase = self.state.phase
+        self._flown = None   # the vehicle's report of this step's motion, for the path follower
         if executed_action is not None:
-            a = np.asarray(executed_action, dtype=np.float64).reshape(-1)
-            if a.shape != (4,) or not np.all(np.isfinite(a)):
-                raise ValueError(f"executed_action must be 4 finite values, got {executed_action!r}")
-            self._last_action = a.copy()
+            self._flown = validate_action(executed_action, "executed_action")
+            self._last_action = self._flown.copy()
         ground = self._ground_for(image_rgb)
         # with the world-frame reach gate on, a candidate larger than expected (the target come
         # nearer, or a nearer person) is judged by where it stands, not refused for its size
@@ -870,6 +870,8 @@ class OAVATPipeline:
                 kw: dict[str, Any] = {"dt": dt} if getattr(self.planner, "accepts_dt", False) else {}
                 if plan_box is not None and getattr(self.planner, "accepts_plan_box", False):
                     kw["plan_box"] = normalize_box(plan_box, w, h)
+                if self._flown is not None and getattr(self.planner, "accepts_executed_action", False):
+                    kw["executed_action"] = self._flown
                 a = self.planner(image, nbox, **kw)
                 if a is not None:
                     a = np.asarray(a, dtype=np.float64)

@@ -13,6 +13,7 @@ import numpy as np
 __all__ = [
     "Candidate",
     "validate_box",
+    "validate_action",
     "validate_image",
     "xywh_to_xyxy",
     "xyxy_to_xywh",
@@ -38,6 +39,15 @@ def validate_box(box: object, name: str = "box") -> np.ndarray:
         raise ValueError(f"{name} must be finite, got {arr.tolist()}")
     if arr[2] <= 0.0 or arr[3] <= 0.0:
         raise ValueError(f"{name} width and height must be > 0, got w={arr[2]}, h={arr[3]}")
+    return arr.copy()
+
+
+def validate_action(action: object, name: str = "action") -> np.ndarray:
+    """Return ``action`` as a float64 (4,) array [v_forward, v_lateral, v_vertical m/s,
+    yaw_rate rad/s]; raise ValueError naming ``name`` unless it is 4 finite values."""
+    arr = np.asarray(action, dtype=np.float64).reshape(-1)
+    if arr.shape != (4,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be 4 finite values, got {action!r}")
     return arr.copy()
 
 

@@ -7,7 +7,8 @@
 `RecoveryController` is the pipeline's planner hook for lock-step runs (`OAVATPipeline(...,
 planner=hook)`): `hook(image, box_norm, dt, plan_box) -> action`, plans with a `Planner` (on
 `plan_box`, the pipeline's box between the last sighting and the prediction) and follows the
-path with the pure-pursuit `PathFollower`, integrating its own commands over the frame's `dt`.
+path with the pure-pursuit `PathFollower`, dead-reckoning on the motion the vehicle reports
+(`executed_action`, e.g. the simulator's `info["flown"]`) or, without one, on its own commands.
 The pipeline calls `reset()` when the PLAN phase ends, so a new loss starts a new schedule.
 """
 from __future__ import annotations
@@ -20,8 +21,9 @@ from typing import Optional
 import numpy as np
 
 from algorithms.planning.camera import PinholeCamera
-from algorithms.planning.follower import FollowerConfig, PathFollower
+from algorithms.planning.follower import FollowerConfig, PathFollower, integrate_pose
 from algorithms.planning.planner import Planner
+from algorithms.types import validate_action
 
 
 @dataclass
@@ -61,6 +63,7 @@ class RecoveryController:
 
     accepts_dt = True        # the pipeline passes the frame's dt ...
     accepts_plan_box = True  # ... and the box to condition the planner on (PipelineConfig.plan_box_lead)
+    accepts_executed_action = True  # ... and the motion flown since the previous frame, when known
 
     def __init__(self, planner: Planner, dt: float = 0.1, schedule: Optional[PlanSchedule] = None,
                  follower: Optional[FollowerConfig] = None, seed: int = 0, face_target: bool = True,
@@ -105,12 +108,17 @@ class RecoveryController:
         self._t = 0.0
 
     def __call__(self, image_rgb: np.ndarray, box_norm: np.ndarray, dt: Optional[float] = None,
-                 plan_box: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
+                 plan_box: Optional[np.ndarray] = None,
+                 executed_action: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
         """One PLAN frame -> (4,) action, or None (the caller pursues the prediction).
 
         box_norm: (4,) normalised predicted box: the faced point and the direct-line check;
         plan_box: (4,) normalised box the planner is conditioned on (default ``box_norm``);
-        dt: seconds since the previous frame (default the constructor's)."""
+        dt: seconds since the previous frame (default the constructor's);
+        executed_action: (4,) the motion flown since the previous frame ([v_f, v_l, v_v m/s,
+        yaw_rate rad/s], what a vehicle's velocity telemetry reports): the follower's odometry,
+        so that a drone held back by a wall knows it did not move along the path (None: the
+        follower assumes its previous command was flown)."""
         decision = self.schedule.tick()
         if decision == "plan" and self.direct_when_clear and \
                 direct_line_clear(self.planner, image_rgb, box_norm, self.standoff_m, self.camera):
@@ -134,7 +142,12 @@ class RecoveryController:
         look = self.look_at(box_norm) if self.face_target and self.track_look_at and decision != "plan" else None
         step = self.dt if dt is None or dt <= 0 else dt
         self._t += step
-        return self.follower.step(step, look_at=look)
+        delta = None
+        if executed_action is not None and decision != "plan":
+            # a path planned on this frame starts where the drone is now: what was flown before
+            # the frame is already behind it
+            delta = integrate_pose(np.zeros(3), validate_action(executed_action, "executed_action"), step)
+        return self.follower.step(step, pose_delta=delta, look_at=look)
 
     def look_at(self, box_norm: np.ndarray) -> np.ndarray:
         """(2,) body-frame metres to face: where the box puts the target, swung by the scan."""

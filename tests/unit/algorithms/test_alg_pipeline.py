@@ -298,6 +298,56 @@ def test_recovery_plans_on_the_plan_box_and_faces_the_predicted_box():
     assert planner.boxes[1] == pytest.approx(predicted)
 
 
+def test_recovery_follows_the_path_on_the_motion_flown_not_the_commands_sent():
+    """A drone held by a wall flew none of its commands: its follower must not think it moved."""
+    from algorithms.planning.recovery import PlanSchedule, RecoveryController
+
+    img, box = np.zeros((120, 160, 3), np.uint8), np.array([0.5, 0.55, 0.15, 0.5])
+    hooks = {}
+    for flown in ("commands", "held", "drift_right"):
+        hook = RecoveryController(RecordingPlanner(step_m=0.5), dt=0.1, face_target=False,
+                                  schedule=PlanSchedule(replan_every=1000, max_plans=1), direct_when_clear=False)
+        a = hook(img, box, executed_action=np.array([9.0, 9.0, 0.0, 0.0]))   # before the plan: ignored
+        for _ in range(20):
+            motion = {"commands": a, "held": np.zeros(4), "drift_right": np.array([0.0, 0.3, 0.0, 0.0])}[flown]
+            a = hook(img, box, executed_action=motion)
+        hooks[flown] = hook
+    pose = {k: h.follower.pose for k, h in hooks.items()}
+    assert pose["commands"][0] > 1.0 and np.allclose(pose["held"], 0.0)   # 4 m path, 2 s at <= 1 m/s
+    assert pose["drift_right"][1] == pytest.approx(-0.6) and pose["drift_right"][0] == pytest.approx(0.0)
+    # pushed off the path to the right, pure pursuit steers back left (yaw_rate < 0: anticlockwise)
+    assert a[3] < 0
+    # without a report the follower dead-reckons on its own commands: as if they were flown
+    silent = RecoveryController(RecordingPlanner(step_m=0.5), dt=0.1, face_target=False,
+                                schedule=PlanSchedule(replan_every=1000, max_plans=1), direct_when_clear=False)
+    for _ in range(21):
+        silent(img, box)
+    assert silent.follower.pose == pytest.approx(pose["commands"])
+    with pytest.raises(ValueError, match="executed_action"):
+        silent(img, box, executed_action=np.array([np.nan, 0, 0, 0]))
+
+
+def test_the_pipeline_hands_the_reported_motion_to_the_planner_hook_only_when_it_has_one(occl):
+    class Hook:   # the hook interface: records what the pipeline hands it, flies forward
+        accepts_dt = accepts_executed_action = True
+
+        def __init__(self):
+            self.motions = []
+
+        def __call__(self, image, box_norm, dt=None, executed_action=None):
+            self.motions.append(None if executed_action is None else np.asarray(executed_action).copy())
+            return np.array([0.5, 0.0, 0.0, 0.0])
+
+    cfg = PipelineConfig(state=StateMachineConfig(plan_after=5))
+    reported, silent = Hook(), Hook()
+    p = OAVATPipeline(cfg, proto_of(occl), SEG, DESC, planner=reported)
+    for i, (f, lab) in enumerate(zip(occl.frames, occl.labels)):
+        p.step(f, i / 30.0, lab, executed_action=np.array([0.1, 0.0, 0.0, 0.01 * i]))
+    run(OAVATPipeline(cfg, proto_of(occl), SEG, DESC, planner=silent), occl)
+    assert reported.motions and all(m is not None and m[0] == 0.1 for m in reported.motions)
+    assert silent.motions and all(m is None for m in silent.motions)
+
+
 def test_motion_model_keeps_the_prediction_on_the_hidden_target(occl):
     """Predicted-box centre error while the wall hides the target (frames 50-69)."""
     proto, err = proto_of(occl), {}
