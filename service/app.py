@@ -36,6 +36,7 @@ from protocol.auth import RequestVerifier
 from protocol.bus import BusConfig, open_session
 from service.config import ServiceConfig
 from service.merge import BoxController, Command, CommandMerger, PathTracker
+from service.rc import rc_to_action
 from service.supervisor import Supervisor
 from service.vehicle import Vehicle
 
@@ -248,6 +249,9 @@ class GroundStation:
                 flown = tuple(float(v) for v in m)
         except Exception as exc:   # telemetry is a hint for the dead reckoning, never a reason to stop
             log.warning("reading the vehicle's motion failed: %s", exc)
+        # the merge's path follower dead-reckons on what is flown: the telemetry, else what was sent
+        self.merger.on_motion(flown if flown is not None else
+                              (rc_to_action(rc, self.cfg.rc) if self.vehicle.flying else np.zeros(4)))
         now = self.clock()
         self._cmd_seq += 1
         msg = VelocityCommand(v_forward=float(action[0]), v_lateral=float(action[1]),

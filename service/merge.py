@@ -23,6 +23,7 @@ from typing import Optional, Protocol
 
 import numpy as np
 
+from algorithms.planning.follower import integrate_pose
 from algorithms.planning.recovery import LookScan, target_ground_point
 from algorithms.types import normalize_box
 from protocol import PlannedPath, TrackState
@@ -40,14 +41,17 @@ class BoxController(Protocol):
 
 class PathTracker(Protocol):
     """Follows a body-frame path (`algorithms.planning.follower.PathFollower`): `reset(waypoints
-    (T, 2) m, look_at (2,) m or None)`, `step(dt > 0) -> action`, integrating its own commands as
-    odometry (once `done` it hovers, still turning towards `look_at`); `done`."""
+    (T, 2) m, look_at (2,) m or None)`, `step(dt > 0, pose_delta, look_at) -> action`, its
+    odometry the `pose_delta` (dx, dy m, dyaw rad since the previous step, in the previous body
+    frame) or, without one, its own previous command (once `done` it hovers, still turning
+    towards `look_at`); `done`."""
 
     done: bool
 
     def reset(self, path: np.ndarray, look_at: Optional[np.ndarray] = None) -> None: ...
 
-    def step(self, dt: float, look_at: Optional[np.ndarray] = None) -> np.ndarray: ...
+    def step(self, dt: float, pose_delta: Optional[np.ndarray] = None,
+             look_at: Optional[np.ndarray] = None) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)
@@ -106,6 +110,7 @@ class CommandMerger:
         self.plan: Optional[PlannedPath] = None
         self._following_plan = -1
         self._last_action = np.zeros(4)
+        self._motion: Optional[np.ndarray] = None   # what the vehicle flies now (on_motion)
         self._last_time: Optional[float] = None
         self._limits = np.array([cfg.max_v_forward, cfg.max_v_lateral, cfg.max_v_vertical, cfg.max_yaw_rate])
         self._slew = np.array([cfg.slew_v, cfg.slew_v, cfg.slew_v, cfg.slew_yaw])
@@ -121,6 +126,16 @@ class CommandMerger:
     def on_plan(self, path: PlannedPath) -> None:
         if self.plan is None or path.frame_seq >= self.plan.frame_seq:
             self.plan = path
+
+    def on_motion(self, motion: Optional[np.ndarray]) -> None:
+        """What the vehicle flies now, (4,) [v_forward, v_lateral, v_vertical m/s, yaw_rate
+        rad/s]: its velocity telemetry or, where it reports none, the command last sent (after
+        the merge's limits and the vehicle's own quantisation). The path follower dead-reckons
+        on it until the next command, so a drone a wall holds back does not think it flew on
+        along the path. None or non-finite values: forgotten (the follower falls back on its
+        own commands)."""
+        m = None if motion is None else np.asarray(motion, dtype=np.float64).reshape(-1)
+        self._motion = m.copy() if m is not None and m.shape == (4,) and np.all(np.isfinite(m)) else None
 
     # -- decision ------------------------------------------------------------------------------
     def _age(self, frame_seq: int, now: float) -> float:
@@ -171,6 +186,10 @@ class CommandMerger:
         if self._age(plan.frame_seq, now) > self.cfg.plan_timeout_s:
             return zero, "hover", "plan stale", st.frame_seq
         t_scan = 0.0 if self._plan_since is None else now - self._plan_since
+        step = max(dt, 1e-3)
+        # the motion flown since the last command, unless the path starts here and now
+        delta = None if self._motion is None or plan.plan_id != self._following_plan else \
+            integrate_pose(np.zeros(3), self._motion, step)
         if plan.plan_id != self._following_plan:
             look = None if plan.look_at is None else \
                 self.scan.swing(np.asarray(plan.look_at, dtype=np.float64), t_scan)
@@ -182,7 +201,7 @@ class CommandMerger:
         if plan.look_at is not None and st.box is not None and st.box[3] > 0:
             look = self.scan.swing(target_ground_point(normalize_box(st.box, st.frame_width, st.frame_height)),
                                    t_scan)
-        action = self.follower.step(max(dt, 1e-3), look_at=look)   # once done: hover, turning to look_at
+        action = self.follower.step(step, pose_delta=delta, look_at=look)   # once done: hover, turning to look_at
         if self.follower.done:
             if plan.look_at is None:
                 return zero, "hover", "plan finished", plan.frame_seq

@@ -19,3 +19,11 @@ def to_rc(action: np.ndarray, cfg: RcConfig) -> tuple[int, int, int, int]:
                        a[2] / cfg.full_scale_vz, a[3] / cfg.full_scale_yaw]) * 100.0
     lat, fwd, vert, yaw = (int(v) for v in np.clip(np.rint(scaled), -100, 100))
     return lat, fwd, vert, yaw
+
+
+def rc_to_action(rc: tuple[int, int, int, int], cfg: RcConfig) -> np.ndarray:
+    """Inverse of `to_rc`: (a, b, c, d) -> [v_forward, v_lateral, v_vertical, yaw_rate] (what a Tello
+    does with the integers)."""
+    lat, fwd, vert, yaw = rc
+    return np.array([fwd * cfg.full_scale_v, lat * cfg.full_scale_v, vert * cfg.full_scale_vz,
+                     yaw * cfg.full_scale_yaw]) / 100.0

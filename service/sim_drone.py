@@ -17,18 +17,11 @@ import cv2
 import numpy as np
 
 from service.config import RcConfig
-from service.rc import to_rc
+from service.rc import rc_to_action, to_rc
 
 log = logging.getLogger(__name__)
 
 FrameCallback = Callable[[np.ndarray, float, Optional[np.ndarray]], None]
-
-
-def rc_to_action(rc: tuple[int, int, int, int], cfg: RcConfig) -> np.ndarray:
-    """Inverse of `service.rc.to_rc` (what a Tello does with the integers)."""
-    lat, fwd, vert, yaw = rc
-    return np.array([fwd * cfg.full_scale_v, lat * cfg.full_scale_v, vert * cfg.full_scale_vz,
-                     yaw * cfg.full_scale_yaw]) / 100.0
 
 
 def reference_with_mask(world) -> tuple[np.ndarray, np.ndarray]:

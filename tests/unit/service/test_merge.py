@@ -16,7 +16,7 @@ class StraightFollower:
     def reset(self, waypoints, look_at=None):
         self.left, self.resets, self.done = self.steps, self.resets + 1, False
 
-    def step(self, dt, look_at=None):
+    def step(self, dt, pose_delta=None, look_at=None):
         if self.left == 0:
             self.done = True
             return np.zeros(4)
@@ -179,3 +179,34 @@ def test_the_merge_sweeps_the_look_at_point_like_the_lock_step_hook():
     assert max(abs(y) for y in yaw[0.0]) < 1e-9                        # facing it already: no turn
     assert max(abs(y) for y in yaw[35.0][:34]) < 1e-9                   # the sweep waits 1 s ...
     assert min(yaw[35.0]) < -0.1                                        # ... then turns left first
+
+
+def test_the_path_follower_dead_reckons_on_the_motion_the_vehicle_reports():
+    """Held by a wall (the vehicle reports no motion) the merge keeps flying the path's start;
+    with no report it assumes its (limited, slewed) commands were flown."""
+    from algorithms.planning.follower import PathFollower
+
+    poses = {}
+    for report in ("none", "held", "sent"):
+        m = CommandMerger(MergeConfig(), FollowController(), PathFollower())
+        m.on_frame(1, 0.0)
+        m.on_track(_state(1, phase="plan", box=None))
+        m.on_plan(PlannedPath(plan_id=5, waypoints=[(0.5 * k, 0.0) for k in range(1, 9)], frame_seq=1))
+        for i in range(1, 11):
+            c = m.command(0.03 * i)
+            assert c.source == "plan"
+            if report == "held":
+                m.on_motion(np.zeros(4))
+            elif report == "sent":
+                m.on_motion(c.action)
+        poses[report] = m.follower.pose
+    assert np.allclose(poses["held"], 0.0)
+    assert poses["sent"][0] > 0.02 and abs(poses["sent"][1]) < 1e-9
+    # the follower's own commands are not what the slew limit let through: it thinks it flew further
+    assert poses["none"][0] > poses["sent"][0]
+    before = m.follower.pose
+    m.on_motion(np.array([np.nan, 0, 0, 0]))   # a broken report is forgotten: its own command again
+    m.on_frame(2, 0.3)
+    m.on_track(_state(2, phase="plan", box=None))
+    assert m.command(0.33).source == "plan"
+    assert m.follower.pose[0] > before[0]
