@@ -158,7 +158,7 @@ class _TrueBoxHook:
     """The recovery hook with its box condition replaced by ``truth`` (the ground-truth amodal box,
     normalised; None: the pipeline's plan box). The faced point keeps the pipeline's prediction."""
 
-    accepts_dt = accepts_plan_box = True
+    accepts_dt = accepts_plan_box = accepts_executed_action = True
 
     def __init__(self, hook: Any) -> None:
         self.hook, self.truth = hook, None
@@ -167,8 +167,10 @@ class _TrueBoxHook:
         self.hook.reset()
 
     def __call__(self, image: np.ndarray, box_norm: np.ndarray, dt: Optional[float] = None,
-                 plan_box: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
-        return self.hook(image, box_norm, dt=dt, plan_box=plan_box if self.truth is None else self.truth)
+                 plan_box: Optional[np.ndarray] = None,
+                 executed_action: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
+        return self.hook(image, box_norm, dt=dt, plan_box=plan_box if self.truth is None else self.truth,
+                         executed_action=executed_action)
 
 
 TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
