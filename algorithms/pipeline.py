@@ -880,7 +880,14 @@ class OAVATPipeline:
                     return a
             cfg = self.config
             if cfg.lost_pursuit and self.ground is not None and self.ground.initialized:
-                # no plan: keep following the world-frame prediction (it slows to a stop)
+                # no plan: keep following the world-frame prediction (it slows to a stop), turned
+                # off it by the recovery's scan when it sweeps the pursuit too
+                look = getattr(self.planner, "pursuit_look_rad", None)
+                angle = float(look()) if callable(look) else 0.0
+                if angle != 0.0 and cfg.camera_hfov_deg > 0:
+                    fx = 0.5 * w / math.tan(math.radians(cfg.camera_hfov_deg) / 2)
+                    predicted = predicted.copy()
+                    predicted[0] -= fx * math.tan(angle)   # + = left: the box the PID centres moves left
                 return self.controller.act(predicted, (w, h), dt)
             self.controller.reset()
             ex = float(np.clip((predicted[0] - w / 2) / (w / 2), -1, 1))

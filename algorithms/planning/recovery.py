@@ -68,14 +68,16 @@ class RecoveryController:
     def __init__(self, planner: Planner, dt: float = 0.1, schedule: Optional[PlanSchedule] = None,
                  follower: Optional[FollowerConfig] = None, seed: int = 0, face_target: bool = True,
                  camera: Optional[PinholeCamera] = None, track_look_at: bool = True,
-                 direct_when_clear: bool = True, scan: Optional["LookScan"] = None) -> None:
+                 direct_when_clear: bool = True, scan: Optional["LookScan"] = None,
+                 scan_pursuit: bool = False) -> None:
         """``face_target``: follow each path holonomically while facing where the box puts the
         target (``PathFollower`` look-at mode; back-projected with ``camera``), else unicycle;
         ``track_look_at``: that point follows every frame's box, not only the one planned on;
         ``direct_when_clear``: at a plan tick whose straight line to the target (less a
         ``standoff_m``) the planner's critic predicts clear, return None (the caller pursues);
         ``scan``: how the look-at point swings about the prediction (default ``LookScan()``;
-        ``LookScan(0)`` = off)."""
+        ``LookScan(0)`` = off); ``scan_pursuit``: the scan also swings the direct pursuit
+        (`pursuit_look_rad`), its clock running through pursuit and paths alike."""
         if not dt > 0:
             raise ValueError(f"dt must be > 0 s, got {dt!r}")
         self.scan = scan if scan is not None else LookScan()
@@ -83,6 +85,7 @@ class RecoveryController:
         self.planner, self.dt = planner, dt
         self.face_target, self.track_look_at = face_target, track_look_at
         self.direct_when_clear, self.standoff_m = direct_when_clear, 1.0
+        self.scan_pursuit, self._pursuing = scan_pursuit, False
         self.direct_plans = 0   # plan ticks of this loss handed to direct pursuit (line predicted clear)
         self.camera = camera or PinholeCamera()
         self.schedule = schedule or PlanSchedule()
@@ -103,7 +106,7 @@ class RecoveryController:
     def reset(self) -> None:
         """The PLAN phase ended (re-acquired or gave up): the next loss plans afresh."""
         self.schedule.reset()
-        self._active = False
+        self._active = self._pursuing = False
         self.direct_plans = 0
         self._t = 0.0
 
@@ -120,12 +123,14 @@ class RecoveryController:
         so that a drone held back by a wall knows it did not move along the path (None: the
         follower assumes its previous command was flown)."""
         decision = self.schedule.tick()
+        step = self.dt if dt is None or dt <= 0 else dt
+        self._pursuing = False
         if decision == "plan" and self.direct_when_clear and \
                 direct_line_clear(self.planner, image_rgb, box_norm, self.standoff_m, self.camera):
             # nothing predicted between the drone and where the target should be: no obstacle to
             # plan around, so the caller pursues directly until the next plan tick (None)
             self._active, self.direct_plans = False, self.direct_plans + 1
-            return None
+            return self._pursue(step)
         if decision == "plan":
             self._seed += 1
             path = self.planner.plan(image_rgb, box_norm if plan_box is None else plan_box, seed=self._seed)
@@ -136,11 +141,10 @@ class RecoveryController:
             self._active = False
         if not self._active:
             # gave up: hover; between plan ticks of a direct pursuit: the caller's pursuit
-            return None if self.direct_plans and not self.schedule.gave_up else np.zeros(4)
+            return self._pursue(step) if self.direct_plans and not self.schedule.gave_up else np.zeros(4)
         # at the end of the path the follower hovers there (still facing the target) until the next plan
         # the box may move between plans (a world-frame prediction walks on): face where it is now
         look = self.look_at(box_norm) if self.face_target and self.track_look_at and decision != "plan" else None
-        step = self.dt if dt is None or dt <= 0 else dt
         self._t += step
         delta = None
         if executed_action is not None and decision != "plan":
@@ -148,6 +152,20 @@ class RecoveryController:
             # the frame is already behind it
             delta = integrate_pose(np.zeros(3), validate_action(executed_action, "executed_action"), step)
         return self.follower.step(step, pose_delta=delta, look_at=look)
+
+    def _pursue(self, step: float) -> Optional[np.ndarray]:
+        """Hand this frame to the caller's direct pursuit (None), the scan's clock running on
+        when the scan swings the pursuit too."""
+        self._pursuing = True
+        if self.scan_pursuit:
+            self._t += step
+        return None
+
+    def pursuit_look_rad(self) -> float:
+        """While the caller pursues directly (the last call returned None), the angle (rad, + =
+        left) by which to turn the pursuit off the prediction: the scan's, with ``scan_pursuit``;
+        0 otherwise."""
+        return self.scan.angle(self._t) if self.scan_pursuit and self._pursuing else 0.0
 
     def look_at(self, box_norm: np.ndarray) -> np.ndarray:
         """(2,) body-frame metres to face: where the box puts the target, swung by the scan."""

@@ -1,5 +1,7 @@
 """End-to-end lock-step pipeline on synthetic sequences (label-image segmenter + HSV descriptor)."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -388,3 +390,48 @@ def test_recovery_hands_a_clear_line_back_to_direct_pursuit():
             assert planner.plans == 2 and all(isinstance(a, np.ndarray) for a in out)
         hook.reset()
         assert hook.direct_plans == 0
+
+
+def test_the_scan_can_swing_the_direct_pursuit_too(occl):
+    from algorithms.planning.planner import Path
+    from algorithms.planning.recovery import LookScan, PlanSchedule, RecoveryController
+
+    class ClearLine:   # a planner whose critic always sees the line to the target clear
+        def plan(self, image, box_norm, seed=None):
+            return Path(np.array([[float(k), 0.0] for k in range(1, 9)]))
+
+        def line_clear(self, image, goal):
+            return True
+
+    img, box = np.zeros((120, 160, 3), np.uint8), np.array([0.5, 0.55, 0.15, 0.5])
+    scan = LookScan(amplitude_deg=30.0, period_s=2.0, delay_s=0.5)
+    angles = {}
+    for on in (False, True):
+        hook = RecoveryController(ClearLine(), dt=0.1, schedule=PlanSchedule(replan_every=5, max_plans=100),
+                                  scan=scan, scan_pursuit=on)
+        angles[on] = []
+        for _ in range(15):
+            assert hook(img, box) is None   # direct pursuit, every frame
+            angles[on].append(hook.pursuit_look_rad())
+    assert angles[False] == [0.0] * 15
+    assert angles[True][:5] == [0.0] * 5                                  # the delay: 0.5 s
+    assert angles[True][9] == pytest.approx(math.radians(30.0))           # a quarter period later: full left
+    # the pipeline turns its pursuit of the prediction by that angle: left here
+    class Swung:
+        accepts_dt = True
+
+        def __init__(self, angle):
+            self.angle = angle
+
+        def __call__(self, image, box_norm, dt=None):
+            return None
+
+        def pursuit_look_rad(self):
+            return self.angle
+
+    yaw = {}
+    for angle in (0.0, 0.5):
+        cfg = PipelineConfig(camera_hfov_deg=70.2, state=StateMachineConfig(plan_after=5))
+        res = run(OAVATPipeline(cfg, proto_of(occl), SEG, DESC, planner=Swung(angle)), occl)
+        yaw[angle] = np.array([r.action[3] for r in res if r.phase == Phase.PLAN])
+    assert len(yaw[0.0]) and np.mean(yaw[0.5][3:]) < np.mean(yaw[0.0][3:]) - 0.1   # yaw_rate + = clockwise
