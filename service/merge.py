@@ -7,7 +7,7 @@ stored as they arrive; `command(now)` decides from their ages:
     no video for hover_after_no_video_s          -> hover
     track state missing or its frame too old     -> hover (watchdog)
     phase "plan" with a fresh active path        -> path follower
-    phase "plan", fresh "direct" (line clear)    -> box controller on the (coasting) box
+    phase "plan", fresh "direct" (line clear)    -> box controller on the (coasting) box, swept by the scan
     phase "track"/"predict" with a box           -> box controller on the box extrapolated to now
     otherwise ("detect", plan not ready, ...)     -> hover
 
@@ -17,12 +17,14 @@ speed limits and slew-limited with the measured dt.
 """
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Optional, Protocol
 
 import numpy as np
 
+from algorithms.planning.camera import PinholeCamera
 from algorithms.planning.follower import integrate_pose
 from algorithms.planning.recovery import LookScan, target_ground_point
 from algorithms.types import normalize_box
@@ -97,13 +99,17 @@ def extrapolate_box(state: TrackState, dt: float) -> Optional[np.ndarray]:
 
 class CommandMerger:
     def __init__(self, cfg: MergeConfig, controller: BoxController,
-                 follower: Optional[PathTracker] = None, scan: Optional[LookScan] = None) -> None:
+                 follower: Optional[PathTracker] = None, scan: Optional[LookScan] = None,
+                 scan_pursuit: bool = True) -> None:
         """``scan``: how the point a recovery path faces swings about the prediction (the
-        lock-step `RecoveryController`'s default; ``LookScan(0)`` = off)."""
+        lock-step `RecoveryController`'s default; ``LookScan(0)`` = off); ``scan_pursuit``: it
+        swings the direct pursuit of a "direct" plan too (as `RecoveryController`'s default)."""
         self.cfg = cfg
         self.controller = controller
         self.follower = follower
         self.scan = scan if scan is not None else LookScan()
+        self.scan_pursuit = scan_pursuit
+        self._camera = PinholeCamera()   # the camera target_ground_point assumes (Tello-like)
         self._plan_since: Optional[float] = None   # when this loss's PLAN phase began (the scan's clock)
         self.frames = FrameClock()
         self.track: Optional[TrackState] = None
@@ -172,12 +178,15 @@ class CommandMerger:
         zero, plan = np.zeros(4), self.plan
         if self.follower is None:
             return zero, "hover", "lost, no planner", st.frame_seq
+        t_scan = 0.0 if self._plan_since is None else now - self._plan_since
         if plan is not None and plan.status == "direct":
             if self._age(plan.frame_seq, now) > self.cfg.plan_timeout_s:
                 return zero, "hover", "plan stale", st.frame_seq
             box = extrapolate_box(st, self._age(st.frame_seq, now))
             if box is not None:   # the planner saw nothing to plan around: pursue the prediction
                 self._following_plan = -1
+                if self.scan_pursuit:   # swept like a path's faced point: walkers turn round corners
+                    box = self._swing_box(box, st.frame_width, t_scan)
                 return self.controller.act(box, (st.frame_width, st.frame_height), dt), "track", \
                     f"plan {plan.plan_id}: direct pursuit", st.frame_seq
         if plan is None or plan.status != "active" or not plan.waypoints:
@@ -185,7 +194,6 @@ class CommandMerger:
             return zero, "hover", why, st.frame_seq
         if self._age(plan.frame_seq, now) > self.cfg.plan_timeout_s:
             return zero, "hover", "plan stale", st.frame_seq
-        t_scan = 0.0 if self._plan_since is None else now - self._plan_since
         step = max(dt, 1e-3)
         # the motion flown since the last command, unless the path starts here and now
         delta = None if self._motion is None or plan.plan_id != self._following_plan else \
@@ -207,6 +215,17 @@ class CommandMerger:
                 return zero, "hover", "plan finished", plan.frame_seq
             return action, "plan", f"plan {plan.plan_id} finished, facing the target", plan.frame_seq
         return action, "plan", f"plan {plan.plan_id}", plan.frame_seq
+
+    def _swing_box(self, box: np.ndarray, frame_width: int, t_scan: float) -> np.ndarray:
+        """``box`` [cx, cy, w, h] px moved sideways so that centring it turns the camera by the
+        scan's angle at ``t_scan`` s (+ = left)."""
+        angle = self.scan.angle(t_scan)
+        if angle == 0.0:
+            return box
+        fx = 0.5 * frame_width / math.tan(self._camera.hfov_rad / 2)
+        out = np.array(box, dtype=np.float64)
+        out[0] -= fx * math.tan(angle)
+        return out
 
     def command(self, now: float) -> Command:
         """The command for this instant (monotonic seconds). Non-blocking."""

@@ -69,7 +69,7 @@ class RecoveryController:
                  follower: Optional[FollowerConfig] = None, seed: int = 0, face_target: bool = True,
                  camera: Optional[PinholeCamera] = None, track_look_at: bool = True,
                  direct_when_clear: bool = True, scan: Optional["LookScan"] = None,
-                 scan_pursuit: bool = False) -> None:
+                 scan_pursuit: bool = True) -> None:
         """``face_target``: follow each path holonomically while facing where the box puts the
         target (``PathFollower`` look-at mode; back-projected with ``camera``), else unicycle;
         ``track_look_at``: that point follows every frame's box, not only the one planned on;

@@ -210,3 +210,22 @@ def test_the_path_follower_dead_reckons_on_the_motion_the_vehicle_reports():
     m.on_track(_state(2, phase="plan", box=None))
     assert m.command(0.33).source == "plan"
     assert m.follower.pose[0] > before[0]
+
+
+def test_the_look_scan_sweeps_a_direct_pursuit_once_the_plan_phase_is_a_second_old():
+    from algorithms.planning.recovery import LookScan
+
+    yaw = {}
+    for on in (False, True):
+        m = CommandMerger(MergeConfig(), FollowController(), StraightFollower(), scan=LookScan(), scan_pursuit=on)
+        m.on_plan(PlannedPath(plan_id=1, status="direct", reason="line clear", frame_seq=1))
+        yaw[on] = []
+        for i in range(1, 60):   # 30 Hz for ~2 s, the prediction straight ahead
+            t = i / 30.0
+            m.on_frame(i, t)
+            m.on_track(_state(i, phase="plan", box=(80.0, 60.0, 20.0, 40.0)))
+            c = m.command(t + 0.005)
+            assert c.source == "track" and "direct pursuit" in c.reason
+            yaw[on].append(c.action[3])
+    assert np.allclose(yaw[False], 0.0, atol=1e-6) and np.allclose(yaw[True][:25], 0.0, atol=1e-6)   # the 1 s delay
+    assert min(yaw[True][40:]) < -0.2   # 1.6 s: the scan at +35 deg (left): turning left (yaw_rate + = clockwise)
