@@ -185,7 +185,10 @@ class LookScan:
     prediction. The delay leaves the first second to the prediction (a target that re-emerges
     where expected): sweeping from the start cost the distractor maps 0.72 -> 0.66 (seeds
     1000-4009, 120 episodes). With the delay: distractor maps 0.72 -> 0.73, occlusion maps (seeds
-    2000-2029, 90 episodes) 0.42 -> 0.46. ``amplitude_deg`` 0 = off."""
+    2000-2029, 90 episodes) 0.42 -> 0.46. Since session 14 it also swings the direct pursuit
+    of the prediction (`RecoveryController(scan_pursuit=True)`), which ~40 % of the distractor
+    maps' PLAN frames fly: a walker who turned round a building's corner was pursued straight
+    on. ``amplitude_deg`` 0 = off."""
 
     amplitude_deg: float = 35.0
     period_s: float = 2.5
