@@ -55,6 +55,7 @@ from algorithms.perception.ema import EMAConfig, PrototypeUpdater, UpdateDecisio
 from algorithms.perception.matching import MatchResult, cosine_similarity, match_prototype
 from algorithms.perception.prototype import Prototype
 from algorithms.perception.segmenter import Segmenter
+from algorithms.planning.recovery import box_turned_by
 from algorithms.tracking.ground import GroundConfig, GroundTracker, Odometry, camera_from_hfov
 from algorithms.tracking.kalman import ConfidenceKalman, KalmanConfig
 from algorithms.tracking.sot import DCFConfig, DCFTracker
@@ -883,11 +884,8 @@ class OAVATPipeline:
                 # no plan: keep following the world-frame prediction (it slows to a stop), turned
                 # off it by the recovery's scan when it sweeps the pursuit too
                 look = getattr(self.planner, "pursuit_look_rad", None)
-                angle = float(look()) if callable(look) else 0.0
-                if angle != 0.0 and cfg.camera_hfov_deg > 0:
-                    fx = 0.5 * w / math.tan(math.radians(cfg.camera_hfov_deg) / 2)
-                    predicted = predicted.copy()
-                    predicted[0] -= fx * math.tan(angle)   # + = left: the box the PID centres moves left
+                if callable(look):
+                    predicted = box_turned_by(predicted, float(look()), w, math.radians(cfg.camera_hfov_deg))
                 return self.controller.act(predicted, (w, h), dt)
             self.controller.reset()
             ex = float(np.clip((predicted[0] - w / 2) / (w / 2), -1, 1))

@@ -17,7 +17,6 @@ speed limits and slew-limited with the measured dt.
 """
 from __future__ import annotations
 
-import math
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Optional, Protocol
@@ -26,7 +25,7 @@ import numpy as np
 
 from algorithms.planning.camera import PinholeCamera
 from algorithms.planning.follower import integrate_pose
-from algorithms.planning.recovery import LookScan, target_ground_point
+from algorithms.planning.recovery import LookScan, box_turned_by, target_ground_point
 from algorithms.types import normalize_box
 from protocol import PlannedPath, TrackState
 from service.config import MergeConfig
@@ -186,7 +185,7 @@ class CommandMerger:
             if box is not None:   # the planner saw nothing to plan around: pursue the prediction
                 self._following_plan = -1
                 if self.scan_pursuit:   # swept like a path's faced point: walkers turn round corners
-                    box = self._swing_box(box, st.frame_width, t_scan)
+                    box = box_turned_by(box, self.scan.angle(t_scan), st.frame_width, self._camera.hfov_rad)
                 return self.controller.act(box, (st.frame_width, st.frame_height), dt), "track", \
                     f"plan {plan.plan_id}: direct pursuit", st.frame_seq
         if plan is None or plan.status != "active" or not plan.waypoints:
@@ -215,17 +214,6 @@ class CommandMerger:
                 return zero, "hover", "plan finished", plan.frame_seq
             return action, "plan", f"plan {plan.plan_id} finished, facing the target", plan.frame_seq
         return action, "plan", f"plan {plan.plan_id}", plan.frame_seq
-
-    def _swing_box(self, box: np.ndarray, frame_width: int, t_scan: float) -> np.ndarray:
-        """``box`` [cx, cy, w, h] px moved sideways so that centring it turns the camera by the
-        scan's angle at ``t_scan`` s (+ = left)."""
-        angle = self.scan.angle(t_scan)
-        if angle == 0.0:
-            return box
-        fx = 0.5 * frame_width / math.tan(self._camera.hfov_rad / 2)
-        out = np.array(box, dtype=np.float64)
-        out[0] -= fx * math.tan(angle)
-        return out
 
     def command(self, now: float) -> Command:
         """The command for this instant (monotonic seconds). Non-blocking."""

@@ -213,6 +213,16 @@ class LookScan:
         return np.array([c * p[0] - s * p[1], s * p[0] + c * p[1]])
 
 
+def box_turned_by(box: np.ndarray, angle_rad: float, frame_width: int, hfov_rad: float) -> np.ndarray:
+    """``box`` [cx, cy, w, h] px moved sideways so that centring it turns the camera by
+    ``angle_rad`` (+ = left, counter-clockwise) for a pinhole camera of horizontal FOV
+    ``hfov_rad`` and an image ``frame_width`` px wide: how the look scan swings a box pursuit."""
+    out = np.array(box, dtype=np.float64)
+    if angle_rad != 0.0:
+        out[0] -= 0.5 * frame_width / math.tan(hfov_rad / 2) * math.tan(angle_rad)
+    return out
+
+
 def direct_line_clear(planner: Planner, image_rgb: np.ndarray, box_norm: np.ndarray, standoff_m: float = 1.0,
                       camera: Optional[PinholeCamera] = None) -> bool:
     """True when the planner's free-space critic predicts the straight line from the drone to
