@@ -104,8 +104,7 @@ class _OAVAT:
     def __init__(self, augment: bool = True, ema: str = "ema", kalman: str = "confidence",
                  planner: Optional[str] = "full", critic: bool = True, true_box: bool = False,
                  plan_box_lead: Optional[float] = None, distractors: bool = True,
-                 measured_motion: bool = True, scan_pursuit: bool = True,
-                 consistent_replans: bool = True) -> None:
+                 measured_motion: bool = True, scan_pursuit: bool = True) -> None:
         self.measured_motion = measured_motion   # dead reckoning from info["flown"], not the commands
         self.augment, self.ema, self.kalman, self.planner_variant = augment, ema, kalman, planner
         self.distractors = distractors   # the distractor memory (algorithms/perception/distractors.py)
@@ -116,8 +115,8 @@ class _OAVAT:
             ckpt = planner_checkpoint(planner)
             crit = planner_checkpoint("freespace") if critic else None
             from algorithms.planning.recovery import RecoveryController
-            self._planner_factory = lambda dt: RecoveryController.from_checkpoint(
-                ckpt, dt=dt, critic=crit, scan_pursuit=scan_pursuit, consistent_replans=consistent_replans)
+            self._planner_factory = lambda dt: RecoveryController.from_checkpoint(ckpt, dt=dt, critic=crit,
+                                                                                   scan_pursuit=scan_pursuit)
 
     def reset(self, world, obs, info) -> None:
         from algorithms.perception.descriptor import HSVStripeDescriptor
@@ -198,8 +197,6 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
                                lambda: _OAVAT(measured_motion=False)),
     "oavat-fixed-pursuit": ("the look scan swings recovery paths only, not the direct pursuit",
                             lambda: _OAVAT(scan_pursuit=False)),
-    "oavat-fresh-replans": ("a re-plan chooses among its draws afresh (no lean to the path it replaces)",
-                            lambda: _OAVAT(consistent_replans=False)),
     "oavat-true-box": ("diagnosis: planner conditioned on the ground-truth box", lambda: _OAVAT(true_box=True)),
 }
 

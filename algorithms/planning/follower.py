@@ -105,11 +105,6 @@ class PathFollower:
         return self._done
 
     @property
-    def last_action(self) -> np.ndarray:
-        """(4,) the action the last ``step`` returned (zeros after ``reset``)."""
-        return self._last.copy()
-
-    @property
     def pose(self) -> np.ndarray:
         """Current (x, y, yaw) estimate in the odometry frame of ``reset``."""
         return self._pose.copy()

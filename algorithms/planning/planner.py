@@ -54,8 +54,7 @@ class Path:
 
 
 class Planner(Protocol):
-    def plan(self, image_rgb: np.ndarray, box_norm: np.ndarray | None, seed: int | None = None,
-             prior: np.ndarray | None = None) -> Path: ...
+    def plan(self, image_rgb: np.ndarray, box_norm: np.ndarray | None, seed: int | None = None) -> Path: ...
 
 
 def _image_tensor(image_rgb: np.ndarray, width: int, height: int, device: str = "cpu"):
@@ -89,8 +88,7 @@ class DiffusionPlanner:
     """
 
     def __init__(self, model: TrajectoryDiffusion, num_steps: int | None = None, device: str = "cpu",
-                 samples: int = 1, critic: "FreeSpaceCritic | None" = None,
-                 consistency_weight: float = 1.0) -> None:
+                 samples: int = 1, critic: "FreeSpaceCritic | None" = None) -> None:
         """Wrap a model; ``num_steps`` DDIM steps per plan (default: the model config's).
 
         ``samples`` > 1 draws that many paths per plan (one batch) and returns their medoid, the
@@ -98,8 +96,6 @@ class DiffusionPlanner:
         ``critic`` (with ``samples`` > 1): the medoid is taken among the draws the free-space
         critic predicts clear of obstacles, then refined off predicted obstacles (see
         ``algorithms.planning.freespace``).
-        ``consistency_weight``: with a ``prior`` path (a re-plan of the same loss), how much the
-        choice among the draws also weighs each draw's distance to it (`choose_draw`); 0 = off.
         """
         self.model = model.to(device).eval()
         self.device = device
@@ -110,15 +106,11 @@ class DiffusionPlanner:
             raise ValueError(f"samples must be >= 1, got {samples}")
         self.samples = int(samples)
         self.critic = critic
-        if not (consistency_weight >= 0 and np.isfinite(consistency_weight)):
-            raise ValueError(f"consistency_weight must be finite and >= 0, got {consistency_weight!r}")
-        self.consistency_weight = float(consistency_weight)
         self._rng = np.random.default_rng()
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], num_steps: int | None = None, device: str = "cpu",
-             samples: int = 1, critic: "str | os.PathLike[str] | FreeSpaceCritic | None" = None,
-             consistency_weight: float = 1.0) -> "DiffusionPlanner":
+             samples: int = 1, critic: "str | os.PathLike[str] | FreeSpaceCritic | None" = None) -> "DiffusionPlanner":
         """Load a checkpoint written by ``algorithms.planning.checkpoint.save_checkpoint``;
         ``critic``: a free-space critic or the path of its checkpoint (None: plain medoid).
 
@@ -130,8 +122,7 @@ class DiffusionPlanner:
         if isinstance(critic, (str, os.PathLike)):
             from algorithms.planning.freespace import FreeSpaceCritic
             critic = FreeSpaceCritic.load(critic, device=device)
-        return cls(model, num_steps=num_steps, device=device, samples=samples, critic=critic,
-                   consistency_weight=consistency_weight)
+        return cls(model, num_steps=num_steps, device=device, samples=samples, critic=critic)
 
     @property
     def uses_box(self) -> bool:
@@ -141,8 +132,7 @@ class DiffusionPlanner:
     def horizon(self) -> int:
         return self.model.config.horizon
 
-    def plan(self, image_rgb: np.ndarray, box_norm: np.ndarray | None, seed: int | None = None,
-             prior: np.ndarray | None = None) -> Path:
+    def plan(self, image_rgb: np.ndarray, box_norm: np.ndarray | None, seed: int | None = None) -> Path:
         """Plan one recovery path.
 
         Args:
@@ -150,10 +140,6 @@ class DiffusionPlanner:
             box_norm: (4,) [cx, cy, w, h] / (W, H, W, H) of the (predicted) target box; may be None
                 only for a no-box model (ignored by it otherwise).
             seed: seeds the initial noise (same seed + same input -> same path); None = fresh noise.
-            prior: (M, 2) body-frame metres (now), the rest of the path this one replaces, starting
-                where the drone is: with ``samples`` > 1 the choice among the draws leans towards
-                it (``consistency_weight``), so that a re-plan does not swap sides of an obstacle
-                on a coin flip; None = no previous path.
         Returns:
             Path with (T_p, 2) body-frame waypoints in metres.
         """
@@ -165,8 +151,7 @@ class DiffusionPlanner:
         box = _check_box(box_norm) if self.uses_box else None
         gen = torch.Generator(device="cpu").manual_seed(int(seed) if seed is not None else int(self._rng.integers(2 ** 62)))
         box_t = None if box is None else torch.from_numpy(box.astype(np.float32))[None].to(self.device)
-        priors = None if prior is None else [_check_prior(prior)]
-        wp = self.sample_paths(img_t, box_t, gen, priors=priors)[0]
+        wp = self.sample_paths(img_t, box_t, gen)[0]
         return Path(wp, source="diffusion" if self.uses_box else "diffusion-nobox",
                     latency_ms=(time.perf_counter() - t0) * 1e3)
 
@@ -180,10 +165,9 @@ class DiffusionPlanner:
         return self.critic.line_clear(self.critic.occupancy(_image_tensor(image_rgb, c.image_width, c.image_height))[0],
                                       goal_body)
 
-    def sample_paths(self, images, boxes, generator, priors=None) -> np.ndarray:
+    def sample_paths(self, images, boxes, generator) -> np.ndarray:
         """Batched plans: images (B, H, W, 3) uint8 tensor, boxes (B, 4) tensor or None ->
-        (B, T, 2) float64 metres; with `samples` > 1 each is the medoid of that many draws
-        (`choose_draw` with its ``priors[b]``, (M, 2) or None, when ``priors`` is given)."""
+        (B, T, 2) float64 metres; with `samples` > 1 each is the medoid of that many draws."""
         import torch
 
         k = self.samples
@@ -197,50 +181,16 @@ class DiffusionPlanner:
         if k == 1:
             return paths
         paths = paths.reshape(-1, k, *paths.shape[1:])
-        priors = [None] * len(paths) if priors is None else list(priors)
-        if len(priors) != len(paths):
-            raise ValueError(f"priors: one (or None) per image, got {len(priors)} for {len(paths)}")
-        w = self.consistency_weight
         if self.critic is None:
-            return np.stack([choose_draw(p, q, w) for p, q in zip(paths, priors)])
+            return np.stack([medoid(p) for p in paths])
         occ = self.critic.occupancy(images[::k])
-        return np.stack([self.critic.refine(o, choose_draw(p[self.critic.select(o, p)], q, w))
-                         for p, o, q in zip(paths, occ, priors)])
+        return np.stack([self.critic.refine(o, medoid(p[self.critic.select(o, p)])) for p, o in zip(paths, occ)])
 
 
 def medoid(paths: np.ndarray) -> np.ndarray:
     """(K, T, 2) -> (T, 2): the path with the smallest summed mean-waypoint distance to the others."""
     d = np.linalg.norm(paths[:, None] - paths[None, :], axis=-1).mean(axis=-1)  # (K, K)
     return paths[int(np.argmin(d.sum(axis=1)))]
-
-
-def choose_draw(paths: np.ndarray, prior: np.ndarray | None = None, weight: float = 1.0) -> np.ndarray:
-    """(K, T, 2) draws -> (T, 2): the medoid, or with a ``prior`` (M, 2) polyline (body frame,
-    its first point where the drone is) the draw minimising ``mean distance to the other draws +
-    weight x distance to the prior``, both mean waypoint distances in metres; the prior is
-    resampled to the draws' T points at equal fractions of its length.
-
-    Why: a re-plan every second draws afresh, and where the draws split between the two sides
-    of an obstacle the medoid can swap sides from one plan to the next, so the drone dithers in
-    front of the obstacle (traced: complex_room 2009, lateral speed +0.8 / -0.8 m/s on
-    alternate plans). Receding-horizon planners keep the previous plan's route unless a new one
-    is clearly better; this is that preference, on top of the medoid's."""
-    p = np.asarray(paths, dtype=np.float64)
-    if prior is None or weight == 0.0 or len(p) == 1:
-        return medoid(p)
-    from algorithms.planning.geometry import resample_polyline
-    q = np.asarray(prior, dtype=np.float64)
-    ref = resample_polyline(q, p.shape[1])   # (T, 2); a single point repeated
-    d = np.linalg.norm(p[:, None] - p[None, :], axis=-1).mean(axis=-1)          # (K, K)
-    cost = d.sum(axis=1) / max(len(p) - 1, 1) + weight * np.linalg.norm(p - ref[None], axis=-1).mean(axis=-1)
-    return p[int(np.argmin(cost))]
-
-
-def _check_prior(prior: np.ndarray) -> np.ndarray:
-    q = np.asarray(prior, dtype=np.float64)
-    if q.ndim != 2 or q.shape[1] != 2 or len(q) == 0 or not np.all(np.isfinite(q)):
-        raise ValueError(f"prior must be a finite (M, 2) polyline, got shape {np.shape(prior)}")
-    return q
 
 
 @dataclass(frozen=True)
@@ -292,9 +242,8 @@ class StraightLinePlanner:
         r = float(np.linalg.norm(p))
         return p * (self.config.max_range_m / r) if r > self.config.max_range_m else p
 
-    def plan(self, image_rgb: np.ndarray | None, box_norm: np.ndarray | None, seed: int | None = None,
-             prior: np.ndarray | None = None) -> Path:
-        """Plan a straight path; ``image_rgb``, ``seed`` and ``prior`` are accepted for API parity and ignored."""
+    def plan(self, image_rgb: np.ndarray | None, box_norm: np.ndarray | None, seed: int | None = None) -> Path:
+        """Plan a straight path; ``image_rgb`` and ``seed`` are accepted for API parity and ignored."""
         from algorithms.planning.geometry import resample_polyline
 
         t0 = time.perf_counter()

@@ -69,7 +69,7 @@ class RecoveryController:
                  follower: Optional[FollowerConfig] = None, seed: int = 0, face_target: bool = True,
                  camera: Optional[PinholeCamera] = None, track_look_at: bool = True,
                  direct_when_clear: bool = True, scan: Optional["LookScan"] = None,
-                 scan_pursuit: bool = True, consistent_replans: bool = True) -> None:
+                 scan_pursuit: bool = True) -> None:
         """``face_target``: follow each path holonomically while facing where the box puts the
         target (``PathFollower`` look-at mode; back-projected with ``camera``), else unicycle;
         ``track_look_at``: that point follows every frame's box, not only the one planned on;
@@ -77,10 +77,7 @@ class RecoveryController:
         ``standoff_m``) the planner's critic predicts clear, return None (the caller pursues);
         ``scan``: how the look-at point swings about the prediction (default ``LookScan()``;
         ``LookScan(0)`` = off); ``scan_pursuit``: the scan also swings the direct pursuit
-        (`pursuit_look_rad`), its clock running through pursuit and paths alike;
-        ``consistent_replans``: a re-plan while a path of this loss is being followed hands the
-        planner the rest of that path (``prior``), which it leans towards when choosing among its
-        draws (`planner.choose_draw`)."""
+        (`pursuit_look_rad`), its clock running through pursuit and paths alike."""
         if not dt > 0:
             raise ValueError(f"dt must be > 0 s, got {dt!r}")
         self.scan = scan if scan is not None else LookScan()
@@ -89,7 +86,6 @@ class RecoveryController:
         self.face_target, self.track_look_at = face_target, track_look_at
         self.direct_when_clear, self.standoff_m = direct_when_clear, 1.0
         self.scan_pursuit, self._pursuing = scan_pursuit, False
-        self.consistent_replans = consistent_replans
         self.direct_plans = 0   # plan ticks of this loss handed to direct pursuit (line predicted clear)
         self.camera = camera or PinholeCamera()
         self.schedule = schedule or PlanSchedule()
@@ -137,9 +133,7 @@ class RecoveryController:
             return self._pursue(step)
         if decision == "plan":
             self._seed += 1
-            prior = self._prior(executed_action, step) if self.consistent_replans else None
-            kw = {} if prior is None else {"prior": prior}
-            path = self.planner.plan(image_rgb, box_norm if plan_box is None else plan_box, seed=self._seed, **kw)
+            path = self.planner.plan(image_rgb, box_norm if plan_box is None else plan_box, seed=self._seed)
             self.follower.reset(path.waypoints, look_at=self.look_at(box_norm) if self.face_target else None)
             self.last_path, self._active = path, True
             self.plans_made += 1
@@ -158,18 +152,6 @@ class RecoveryController:
             # the frame is already behind it
             delta = integrate_pose(np.zeros(3), validate_action(executed_action, "executed_action"), step)
         return self.follower.step(step, pose_delta=delta, look_at=look)
-
-    def _prior(self, executed_action: Optional[np.ndarray], step: float) -> Optional[np.ndarray]:
-        """(M, 2) the rest of the path being followed in this loss, in the body frame of this
-        frame (the follower's pose is the previous frame's: moved on by the motion flown since,
-        or by its own last command); None when no path of this loss is being followed."""
-        if not self._active:
-            return None
-        from algorithms.planning.geometry import world_to_body
-        rest = self.follower.remaining_body()
-        last = self.follower.last_action if executed_action is None else validate_action(executed_action,
-                                                                                         "executed_action")
-        return world_to_body(rest, integrate_pose(np.zeros(3), last, step))
 
     def _pursue(self, step: float) -> Optional[np.ndarray]:
         """Hand this frame to the caller's direct pursuit (None), the scan's clock running on

@@ -230,7 +230,7 @@ class RecordingPlanner:
     def __init__(self, step_m: float = 1.0):
         self.boxes, self.step_m = [], step_m
 
-    def plan(self, image, box_norm, seed=None, prior=None):
+    def plan(self, image, box_norm, seed=None):
         from algorithms.planning.planner import Path
         self.boxes.append(np.asarray(box_norm).copy())
         return Path(np.array([[self.step_m * k, 0.0] for k in range(1, 9)]))
@@ -367,7 +367,7 @@ def test_recovery_hands_a_clear_line_back_to_direct_pursuit():
         def __init__(self, clear):
             self.clear, self.plans, self.goals = clear, 0, []
 
-        def plan(self, image, box_norm, seed=None, prior=None):
+        def plan(self, image, box_norm, seed=None):
             self.plans += 1
             return Path(np.array([[float(k), 0.0] for k in range(1, 9)]))
 
@@ -397,7 +397,7 @@ def test_the_scan_can_swing_the_direct_pursuit_too(occl):
     from algorithms.planning.recovery import LookScan, PlanSchedule, RecoveryController
 
     class ClearLine:   # a planner whose critic always sees the line to the target clear
-        def plan(self, image, box_norm, seed=None, prior=None):
+        def plan(self, image, box_norm, seed=None):
             return Path(np.array([[float(k), 0.0] for k in range(1, 9)]))
 
         def line_clear(self, image, goal):

@@ -13,7 +13,7 @@ class _Recording:
     def __init__(self):
         self.boxes = []
 
-    def plan(self, image, box_norm, seed=None, prior=None):
+    def plan(self, image, box_norm, seed=None):
         self.boxes.append(np.asarray(box_norm).copy())
         return Path(np.array([[0.5 * k, 0.0] for k in range(1, 9)]))
 

@@ -33,7 +33,7 @@ def test_the_recovery_hook_sweeps_the_camera_while_it_follows_a_path():
     from algorithms.planning.recovery import PlanSchedule, RecoveryController
 
     class LongPath:   # a real Planner interface: 8 m straight ahead
-        def plan(self, image, box_norm, seed=None, prior=None):
+        def plan(self, image, box_norm, seed=None):
             return Path(np.array([[float(k), 0.0] for k in range(1, 9)]))
 
     img, box = np.zeros((120, 160, 3), np.uint8), np.array([0.5, 0.55, 0.15, 0.5])   # target ahead
