@@ -24,6 +24,9 @@
                      before session 13, wrong whenever an obstacle stopped the drone)
     oavat-fixed-pursuit  the look scan swings recovery paths only, not the direct pursuit of the
                      prediction (the default before session 14)
+    oavat-no-direct  the full planner planning on every plan tick: no direct pursuit where the
+                     critic sees the line to the prediction clear (the critic still chooses
+                     among the draws); oavat-nobox-no-direct the same for the no-box planner
     oavat-true-box   diagnosis, not a tracker: the full pipeline whose planner is conditioned on
                      the ground-truth amodal box (when the target is in front of the camera),
                      what a perfect prediction would give the box condition
@@ -104,7 +107,7 @@ class _OAVAT:
     def __init__(self, augment: bool = True, ema: str = "ema", kalman: str = "confidence",
                  planner: Optional[str] = "full", critic: bool = True, true_box: bool = False,
                  plan_box_lead: Optional[float] = None, distractors: bool = True,
-                 measured_motion: bool = True, scan_pursuit: bool = True) -> None:
+                 measured_motion: bool = True, scan_pursuit: bool = True, direct_when_clear: bool = True) -> None:
         self.measured_motion = measured_motion   # dead reckoning from info["flown"], not the commands
         self.augment, self.ema, self.kalman, self.planner_variant = augment, ema, kalman, planner
         self.distractors = distractors   # the distractor memory (algorithms/perception/distractors.py)
@@ -115,8 +118,8 @@ class _OAVAT:
             ckpt = planner_checkpoint(planner)
             crit = planner_checkpoint("freespace") if critic else None
             from algorithms.planning.recovery import RecoveryController
-            self._planner_factory = lambda dt: RecoveryController.from_checkpoint(ckpt, dt=dt, critic=crit,
-                                                                                   scan_pursuit=scan_pursuit)
+            self._planner_factory = lambda dt: RecoveryController.from_checkpoint(
+                ckpt, dt=dt, critic=crit, scan_pursuit=scan_pursuit, direct_when_clear=direct_when_clear)
 
     def reset(self, world, obs, info) -> None:
         from algorithms.perception.descriptor import HSVStripeDescriptor
@@ -197,6 +200,10 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
                                lambda: _OAVAT(measured_motion=False)),
     "oavat-fixed-pursuit": ("the look scan swings recovery paths only, not the direct pursuit",
                             lambda: _OAVAT(scan_pursuit=False)),
+    "oavat-no-direct": ("every plan tick plans, even where the critic sees the line to the prediction clear",
+                        lambda: _OAVAT(direct_when_clear=False)),
+    "oavat-nobox-no-direct": ("the no-box planner, every plan tick planning",
+                              lambda: _OAVAT(planner="nobox", direct_when_clear=False)),
     "oavat-true-box": ("diagnosis: planner conditioned on the ground-truth box", lambda: _OAVAT(true_box=True)),
 }
 

@@ -48,3 +48,12 @@ def test_the_diagnosis_is_a_named_tracker_with_a_planner():
 def test_planning_on_the_prediction_is_a_named_configuration():
     assert make_tracker("oavat-plan-on-prediction").plan_box_lead == 1.0
     assert make_tracker("oavat").plan_box_lead is None   # the pipeline's default (0.5)
+
+
+def test_the_no_direct_configurations_plan_on_every_plan_tick():
+    for name, variant in (("oavat-no-direct", "full"), ("oavat-nobox-no-direct", "nobox")):
+        pol = make_tracker(name)
+        assert pol.planner_variant == variant
+        hook = pol._planner_factory(0.1)
+        assert hook.direct_when_clear is False and hook.planner.critic is not None   # the critic still selects
+    assert make_tracker("oavat")._planner_factory(0.1).direct_when_clear is True
