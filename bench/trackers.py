@@ -4,8 +4,8 @@
     idle             does nothing (shows the metric is not trivial)
     fan              category-level detection + PID, Follow-Anything style (no instance identity)
     oavat            the full pipeline: augmented prototype, gated EMA, confidence-aware Kalman
-                     (image box + world-frame coasting), diffusion planner (with its free-space
-                     critic; direct pursuit when the critic sees the line to the target clear)
+                     (image box + world-frame coasting), diffusion planner (the medoid of the
+                     draws its free-space critic predicts clear) on every plan tick
     oavat-no-aug     prototype from the reference alone (no flips)
     oavat-no-ema     no online prototype enhancement
     oavat-avg-ema    running-average enhancement instead of EMA
@@ -22,11 +22,11 @@
     oavat-commanded-motion  dead-reckons the drone's own motion from the commands it sent rather
                      than from the vehicle's velocity telemetry (`info["flown"]`; the default
                      before session 13, wrong whenever an obstacle stopped the drone)
-    oavat-fixed-pursuit  the look scan swings recovery paths only, not the direct pursuit of the
-                     prediction (the default before session 14)
-    oavat-no-direct  the full planner planning on every plan tick: no direct pursuit where the
-                     critic sees the line to the prediction clear (the critic still chooses
-                     among the draws); oavat-nobox-no-direct the same for the no-box planner
+    oavat-fixed-pursuit  oavat-direct whose look scan swings recovery paths only, not the direct
+                     pursuit of the prediction (the default before session 14)
+    oavat-direct     a plan tick whose straight line to the prediction the critic predicts clear
+                     pursues the prediction instead of planning (the default before session 16);
+                     oavat-nobox-direct the same for the no-box planner
     oavat-true-box   diagnosis, not a tracker: the full pipeline whose planner is conditioned on
                      the ground-truth amodal box (when the target is in front of the camera),
                      what a perfect prediction would give the box condition
@@ -107,7 +107,7 @@ class _OAVAT:
     def __init__(self, augment: bool = True, ema: str = "ema", kalman: str = "confidence",
                  planner: Optional[str] = "full", critic: bool = True, true_box: bool = False,
                  plan_box_lead: Optional[float] = None, distractors: bool = True,
-                 measured_motion: bool = True, scan_pursuit: bool = True, direct_when_clear: bool = True) -> None:
+                 measured_motion: bool = True, scan_pursuit: bool = True, direct_when_clear: bool = False) -> None:
         self.measured_motion = measured_motion   # dead reckoning from info["flown"], not the commands
         self.augment, self.ema, self.kalman, self.planner_variant = augment, ema, kalman, planner
         self.distractors = distractors   # the distractor memory (algorithms/perception/distractors.py)
@@ -198,12 +198,12 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
                         lambda: _OAVAT(distractors=False)),
     "oavat-commanded-motion": ("dead reckoning from the commands sent, not the velocity telemetry",
                                lambda: _OAVAT(measured_motion=False)),
-    "oavat-fixed-pursuit": ("the look scan swings recovery paths only, not the direct pursuit",
-                            lambda: _OAVAT(scan_pursuit=False)),
-    "oavat-no-direct": ("every plan tick plans, even where the critic sees the line to the prediction clear",
-                        lambda: _OAVAT(direct_when_clear=False)),
-    "oavat-nobox-no-direct": ("the no-box planner, every plan tick planning",
-                              lambda: _OAVAT(planner="nobox", direct_when_clear=False)),
+    "oavat-fixed-pursuit": ("oavat-direct, the look scan swinging recovery paths only, not the direct pursuit",
+                            lambda: _OAVAT(scan_pursuit=False, direct_when_clear=True)),
+    "oavat-direct": ("direct pursuit at a plan tick whose line to the prediction the critic sees clear",
+                     lambda: _OAVAT(direct_when_clear=True)),
+    "oavat-nobox-direct": ("the no-box planner with direct pursuit where the line is clear",
+                           lambda: _OAVAT(planner="nobox", direct_when_clear=True)),
     "oavat-true-box": ("diagnosis: planner conditioned on the ground-truth box", lambda: _OAVAT(true_box=True)),
 }
 

@@ -3,9 +3,10 @@
 Entered when the tracking worker reports the PLAN phase: plans a recovery path from the frame of
 that state and the box it carries to plan on (between the last sighting and the prediction;
 the predicted box when it sends none), normalised, DDIM with few steps; re-plans every
-`replan_every` lost frames (receding horizon) up to `max_plans` per loss (a plan tick whose
-straight line to the target the free-space critic predicts clear publishes status "direct"
-instead: nothing to plan around, the service pursues the predicted box), then publishes a
+`replan_every` lost frames (receding horizon) up to `max_plans` per loss (with `--direct`, a
+plan tick whose straight line to the target the free-space critic predicts clear publishes
+status "direct" instead: nothing to plan around, the service pursues the predicted box; off by
+default since session 16), then publishes a
 "gave_up" path (the service hovers and reports why). The moment the phase leaves PLAN it
 publishes "abandoned". Planning blocks only this process; the service keeps commanding from
 the latest path or hovers.
@@ -56,7 +57,7 @@ class PlannerLogic:
     trigger = "track"
 
     def __init__(self, planner: Any, replan_every: int = 10, max_plans: int = 5, history: int = 32,
-                 direct_when_clear: bool = True) -> None:
+                 direct_when_clear: bool = False) -> None:
         self.planner = planner
         self.direct_when_clear = direct_when_clear
         self.schedule = PlanSchedule(replan_every, max_plans)
@@ -140,15 +141,16 @@ def _args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=1, help="torch threads for inference")
     p.add_argument("--samples", type=int, default=5, help="draws per plan, medoid kept (~35 ms for 5)")
     p.add_argument("--critic", default="", help="free-space critic checkpoint ('' = shipped; 'none' = off)")
-    p.add_argument("--no-direct", action="store_true",
-                   help="always plan (default: a plan tick whose straight line to the target the critic "
-                        "predicts clear publishes status 'direct': the service pursues the predicted box)")
+    p.add_argument("--direct", action="store_true",
+                   help="a plan tick whose straight line to the target the critic predicts clear publishes "
+                        "status 'direct' (the service pursues the predicted box) instead of planning "
+                        "(default: every plan tick plans; before session 16 --direct was the default)")
 
 
 def _make(args: argparse.Namespace) -> PlannerLogic:
     planner = load_planner(args.checkpoint, args.ddim_steps, args.threads, args.samples, args.critic)
     return PlannerLogic(planner, args.replan_every, args.max_plans,
-                        direct_when_clear=not args.no_direct).bind(Keys(args.vehicle))
+                        direct_when_clear=args.direct).bind(Keys(args.vehicle))
 
 
 def main(argv: Optional[list[str]] = None) -> int:

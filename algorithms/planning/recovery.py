@@ -68,13 +68,15 @@ class RecoveryController:
     def __init__(self, planner: Planner, dt: float = 0.1, schedule: Optional[PlanSchedule] = None,
                  follower: Optional[FollowerConfig] = None, seed: int = 0, face_target: bool = True,
                  camera: Optional[PinholeCamera] = None, track_look_at: bool = True,
-                 direct_when_clear: bool = True, scan: Optional["LookScan"] = None,
+                 direct_when_clear: bool = False, scan: Optional["LookScan"] = None,
                  scan_pursuit: bool = True) -> None:
         """``face_target``: follow each path holonomically while facing where the box puts the
         target (``PathFollower`` look-at mode; back-projected with ``camera``), else unicycle;
         ``track_look_at``: that point follows every frame's box, not only the one planned on;
         ``direct_when_clear``: at a plan tick whose straight line to the target (less a
         ``standoff_m``) the planner's critic predicts clear, return None (the caller pursues);
+        off by default since session 16 (every plan tick plans: occlusion maps 85 -> 95 of
+        180 episodes, distractor maps 152 -> 148; algorithms/README.md, sixteenth round);
         ``scan``: how the look-at point swings about the prediction (default ``LookScan()``;
         ``LookScan(0)`` = off); ``scan_pursuit``: the scan also swings the direct pursuit
         (`pursuit_look_rad`), its clock running through pursuit and paths alike."""

@@ -408,7 +408,7 @@ def test_the_scan_can_swing_the_direct_pursuit_too(occl):
     angles = {}
     for on in (False, True):
         hook = RecoveryController(ClearLine(), dt=0.1, schedule=PlanSchedule(replan_every=5, max_plans=100),
-                                  scan=scan, scan_pursuit=on)
+                                  scan=scan, scan_pursuit=on, direct_when_clear=True)
         angles[on] = []
         for _ in range(15):
             assert hook(img, box) is None   # direct pursuit, every frame

@@ -50,10 +50,11 @@ def test_planning_on_the_prediction_is_a_named_configuration():
     assert make_tracker("oavat").plan_box_lead is None   # the pipeline's default (0.5)
 
 
-def test_the_no_direct_configurations_plan_on_every_plan_tick():
-    for name, variant in (("oavat-no-direct", "full"), ("oavat-nobox-no-direct", "nobox")):
-        pol = make_tracker(name)
-        assert pol.planner_variant == variant
-        hook = pol._planner_factory(0.1)
+def test_every_plan_tick_plans_by_default_and_direct_pursuit_is_a_named_configuration():
+    for name, variant in (("oavat", "full"), ("oavat-nobox", "nobox")):
+        hook = make_tracker(name)._planner_factory(0.1)
         assert hook.direct_when_clear is False and hook.planner.critic is not None   # the critic still selects
-    assert make_tracker("oavat")._planner_factory(0.1).direct_when_clear is True
+    for name, variant in (("oavat-direct", "full"), ("oavat-nobox-direct", "nobox"), ("oavat-fixed-pursuit", "full")):
+        pol = make_tracker(name)
+        assert pol.planner_variant == variant and pol._planner_factory(0.1).direct_when_clear is True
+    assert make_tracker("oavat-fixed-pursuit")._planner_factory(0.1).scan_pursuit is False
