@@ -111,7 +111,8 @@ class TrackState(_Base, tag="track"):
 class PlannedPath(_Base, tag="plan"):
     """A recovery path from the planner: waypoints (x forward, y left; metres) in the body frame
     of the drone at the moment of `frame_seq`. `status`: "active", "direct" (no path: the line to
-    the target is predicted clear, pursue the predicted box), "abandoned", "gave_up".
+    the target is predicted clear, pursue the predicted box; sent only by a planner worker run
+    with `--direct`), "abandoned", "gave_up".
     `look_at`: where the predicted box puts the hidden target (same frame, metres): the follower
     keeps the camera on it (None: yaw along the path)."""
 

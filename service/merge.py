@@ -7,7 +7,8 @@ stored as they arrive; `command(now)` decides from their ages:
     no video for hover_after_no_video_s          -> hover
     track state missing or its frame too old     -> hover (watchdog)
     phase "plan" with a fresh active path        -> path follower
-    phase "plan", fresh "direct" (line clear)    -> box controller on the (coasting) box, swept by the scan
+    phase "plan", fresh "direct" (line clear;    -> box controller on the (coasting) box, swept by the scan
+      only from a planner worker run with --direct)
     phase "track"/"predict" with a box           -> box controller on the box extrapolated to now
     otherwise ("detect", plan not ready, ...)     -> hover
 
