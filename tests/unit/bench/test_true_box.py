@@ -52,7 +52,9 @@ def test_planning_on_the_prediction_is_a_named_configuration():
 
 def test_every_plan_tick_plans_by_default_and_direct_pursuit_is_a_named_configuration():
     for name, variant in (("oavat", "full"), ("oavat-nobox", "nobox")):
-        hook = make_tracker(name)._planner_factory(0.1)
+        pol = make_tracker(name)
+        assert pol.planner_variant == variant
+        hook = pol._planner_factory(0.1)
         assert hook.direct_when_clear is False and hook.planner.critic is not None   # the critic still selects
     for name, variant in (("oavat-direct", "full"), ("oavat-nobox-direct", "nobox"), ("oavat-fixed-pursuit", "full")):
         pol = make_tracker(name)
