@@ -101,18 +101,43 @@ def path_costs(occupancy: np.ndarray, paths: np.ndarray, config: FreeSpaceConfig
     grid count as ``outside`` (unknown); the first ``skip_start_m`` (the drone's own cell, which
     cannot be avoided) is ignored. Returns (K,) in [0, 1].
     """
-    nx, ny = config.shape
     costs = np.zeros(len(paths))
     for k, pts in enumerate(path_points(paths)):
         pts = pts[np.linalg.norm(pts, axis=1) >= skip_start_m]
-        if not len(pts):
-            continue
-        i = np.floor((pts[:, 0] - config.x_min) / config.cell_m).astype(int)
-        j = np.floor((pts[:, 1] - config.y_min) / config.cell_m).astype(int)
-        inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
-        vals = np.full(len(pts), outside, dtype=np.float64)
-        vals[inside] = occupancy[i[inside], j[inside]]
-        costs[k] = float(vals.max())
+        if len(pts):
+            costs[k] = float(_grid_values(occupancy, pts, config, outside).max())
+    return costs
+
+
+def _grid_values(occupancy: np.ndarray, pts: np.ndarray, config: FreeSpaceConfig, outside: float) -> np.ndarray:
+    """Predicted occupancy at (N, 2) body-frame points (m); ``outside`` where off the grid."""
+    nx, ny = config.shape
+    i = np.floor((pts[:, 0] - config.x_min) / config.cell_m).astype(int)
+    j = np.floor((pts[:, 1] - config.y_min) / config.cell_m).astype(int)
+    inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
+    vals = np.full(len(pts), outside, dtype=np.float64)
+    vals[inside] = occupancy[i[inside], j[inside]]
+    return vals
+
+
+def sight_costs(occupancy: np.ndarray, ends: np.ndarray, target: np.ndarray, config: FreeSpaceConfig,
+                outside: float = 0.5, target_clear_m: float = 0.4, spacing_m: float = 0.1) -> np.ndarray:
+    """Highest predicted occupancy on each sight line from an end point to the target.
+
+    occupancy: (rows, cols) probabilities of one image; ends: (K, 2) body-frame path end points, m;
+    target: (2,) body-frame point where the box puts the (hidden) target, m. The last
+    ``target_clear_m`` of each line (the person's own footprint) is ignored; points off the grid
+    count as ``outside``. Returns (K,) in [0, 1]: below the critic's threshold = predicted line of sight.
+    """
+    g = np.asarray(target, dtype=np.float64).reshape(2)
+    costs = np.zeros(len(ends))
+    for k, e in enumerate(np.asarray(ends, dtype=np.float64).reshape(-1, 2)):
+        span = float(np.linalg.norm(g - e)) - target_clear_m
+        if span <= 0:
+            continue   # the end point stands on the target: nothing in between
+        n = max(int(np.ceil(span / spacing_m)), 1)
+        pts = e + (g - e) * (np.linspace(0.0, span, n + 1) / (span + target_clear_m))[:, None]
+        costs[k] = float(_grid_values(occupancy, pts, config, outside).max())
     return costs
 
 
@@ -158,12 +183,20 @@ class FreeSpaceCritic:
         """(B, H, W, 3) uint8 tensor -> (B, rows, cols) probabilities."""
         return self.net.predict(images.to(self.device))
 
-    def select(self, occupancy: np.ndarray, draws: np.ndarray) -> np.ndarray:
-        """occupancy (rows, cols) of one image, draws (K, T, 2) -> int indices of the kept draws."""
+    def select(self, occupancy: np.ndarray, draws: np.ndarray, target: np.ndarray | None = None) -> np.ndarray:
+        """occupancy (rows, cols) of one image, draws (K, T, 2) -> int indices of the kept draws.
+
+        ``target`` (2,) body-frame m (where the box puts the hidden target; None: not used): of
+        the draws kept, those whose end point the critic predicts to have a line of sight to it
+        (``sight_costs``), when any has."""
         cost = path_costs(occupancy, draws, self.config)
         keep = np.flatnonzero(cost < self.threshold)
         if keep.size == 0:
             keep = np.flatnonzero(cost <= cost.min() + 1e-9)
+        if target is not None and keep.size > 1:
+            seeing = keep[sight_costs(occupancy, np.asarray(draws)[keep, -1], target, self.config) < self.threshold]
+            if seeing.size:
+                keep = seeing
         return keep
 
     def line_clear(self, occupancy: np.ndarray, goal: np.ndarray) -> bool:

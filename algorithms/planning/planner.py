@@ -88,14 +88,17 @@ class DiffusionPlanner:
     """
 
     def __init__(self, model: TrajectoryDiffusion, num_steps: int | None = None, device: str = "cpu",
-                 samples: int = 1, critic: "FreeSpaceCritic | None" = None) -> None:
+                 samples: int = 1, critic: "FreeSpaceCritic | None" = None, sight_select: bool = True) -> None:
         """Wrap a model; ``num_steps`` DDIM steps per plan (default: the model config's).
 
         ``samples`` > 1 draws that many paths per plan (one batch) and returns their medoid, the
         sample closest to all the others: it discards the outlier modes a single draw can land in.
         ``critic`` (with ``samples`` > 1): the medoid is taken among the draws the free-space
         critic predicts clear of obstacles, then refined off predicted obstacles (see
-        ``algorithms.planning.freespace``).
+        ``algorithms.planning.freespace``). ``sight_select`` (a box model with a critic): of
+        those, the draws whose end point the critic predicts to see where the box puts the
+        target, when any does (``FreeSpaceCritic.select(target=...)``); a no-box model has no
+        box to aim at and keeps the plain critic selection.
         """
         self.model = model.to(device).eval()
         self.device = device
@@ -106,11 +109,13 @@ class DiffusionPlanner:
             raise ValueError(f"samples must be >= 1, got {samples}")
         self.samples = int(samples)
         self.critic = critic
+        self.sight_select = bool(sight_select)
         self._rng = np.random.default_rng()
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], num_steps: int | None = None, device: str = "cpu",
-             samples: int = 1, critic: "str | os.PathLike[str] | FreeSpaceCritic | None" = None) -> "DiffusionPlanner":
+             samples: int = 1, critic: "str | os.PathLike[str] | FreeSpaceCritic | None" = None,
+             sight_select: bool = True) -> "DiffusionPlanner":
         """Load a checkpoint written by ``algorithms.planning.checkpoint.save_checkpoint``;
         ``critic``: a free-space critic or the path of its checkpoint (None: plain medoid).
 
@@ -122,7 +127,8 @@ class DiffusionPlanner:
         if isinstance(critic, (str, os.PathLike)):
             from algorithms.planning.freespace import FreeSpaceCritic
             critic = FreeSpaceCritic.load(critic, device=device)
-        return cls(model, num_steps=num_steps, device=device, samples=samples, critic=critic)
+        return cls(model, num_steps=num_steps, device=device, samples=samples, critic=critic,
+                   sight_select=sight_select)
 
     @property
     def uses_box(self) -> bool:
@@ -184,7 +190,12 @@ class DiffusionPlanner:
         if self.critic is None:
             return np.stack([medoid(p) for p in paths])
         occ = self.critic.occupancy(images[::k])
-        return np.stack([self.critic.refine(o, medoid(p[self.critic.select(o, p)])) for p, o in zip(paths, occ)])
+        targets: list[np.ndarray | None] = [None] * len(paths)
+        if self.sight_select and boxes is not None:
+            cam = PinholeCamera(self.model.config.image_width, self.model.config.image_height)
+            targets = [cam.box_to_ground_point(b) for b in boxes[::k].cpu().numpy().astype(np.float64)]
+        return np.stack([self.critic.refine(o, medoid(p[self.critic.select(o, p, t)]))
+                         for p, o, t in zip(paths, occ, targets)])
 
 
 def medoid(paths: np.ndarray) -> np.ndarray:

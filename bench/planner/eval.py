@@ -128,9 +128,12 @@ def measure_latency(planner: DiffusionPlanner, image: np.ndarray, box: np.ndarra
 
 def evaluate(data: str, full_ckpt: str | None, nobox_ckpt: str | None, split: str = "test", limit: int | None = None,
              ddim_steps: int | None = None, seed: int = 0, threads: int = 1, plots: str | None = None,
-             n_plots: int = 8, render: bool = False, samples: int = 1, critic: str | None = None) -> dict[str, Any]:
+             n_plots: int = 8, render: bool = False, samples: int = 1, critic: str | None = None,
+             sight_select: bool = True) -> dict[str, Any]:
     """Run the evaluation; returns the result dict (see module doc). ``critic``: free-space critic
-    checkpoint used by both diffusion variants (needs ``samples`` > 1)."""
+    checkpoint used by both diffusion variants (needs ``samples`` > 1); ``sight_select``: the full
+    model prefers the draws whose end the critic predicts to see the box's target
+    (``DiffusionPlanner(sight_select=...)``)."""
     import torch
 
     torch.set_num_threads(threads)
@@ -153,7 +156,8 @@ def evaluate(data: str, full_ckpt: str | None, nobox_ckpt: str | None, split: st
     latency = None
     for name, ck in (("full", full_ckpt), ("nobox", nobox_ckpt)):
         if ck:
-            pl = DiffusionPlanner.load(ck, num_steps=ddim_steps, samples=samples, critic=critic)
+            pl = DiffusionPlanner.load(ck, num_steps=ddim_steps, samples=samples, critic=critic,
+                                       sight_select=sight_select)
             preds[name] = diffusion_paths(pl, arr["image"], arr["box"], seed)
             if name == "full":
                 latency = measure_latency(pl, arr["image"][0], arr["box"][0])
@@ -178,7 +182,7 @@ def evaluate(data: str, full_ckpt: str | None, nobox_ckpt: str | None, split: st
         result[name]["by_structure"] = by
     result["latency_ms"] = None if latency is None else latency[0]
     result["info"] = {"n_samples": n, "split": split, "ddim_steps": ddim_steps, "threads": threads,
-                      "samples": samples, "critic": critic,
+                      "samples": samples, "critic": critic, "sight_select": sight_select,
                       "latency_p95_ms": None if latency is None else latency[1],
                       "drone_radius_m": expert_cfg.drone_radius_m}
     if plots:
@@ -210,6 +214,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--critic", default=None,
                     help="free-space critic checkpoint (both diffusion variants keep the medoid of the draws it "
                          "predicts clear; needs --samples > 1)")
+    ap.add_argument("--no-sight-select", dest="sight_select", action="store_false",
+                    help="with --critic: the full model keeps the medoid of all cleared draws, not only of those "
+                         "whose end the critic predicts to see the box's target")
     ap.add_argument("--json", action="store_true", help="print one JSON object on the last line")
     return ap
 
@@ -217,7 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     res = evaluate(args.data, args.full, args.nobox, args.split, args.limit, args.ddim_steps, args.seed, args.threads,
-                   args.plots, render=args.render, samples=args.samples, critic=args.critic)
+                   args.plots, render=args.render, samples=args.samples, critic=args.critic,
+                   sight_select=args.sight_select)
     for name in ("full", "nobox", "straight", "expert"):
         r = res[name]
         if r is None:
