@@ -5,7 +5,7 @@ import torch
 
 from algorithms.planning.checkpoint import CheckpointError
 from algorithms.planning.freespace import (FreeSpaceConfig, FreeSpaceCritic, FreeSpaceNet, body_frame_labels,
-                                           load_freespace, path_costs, path_points, save_freespace)
+                                           load_freespace, path_costs, path_points, save_freespace, sight_costs)
 
 CFG = FreeSpaceConfig()
 
@@ -119,3 +119,30 @@ def test_line_clear_sees_a_block_between_the_drone_and_the_goal():
     assert critic.line_clear(occ, np.array([30.0, 20.0]))          # far goal: shrunk into the grid
     with pytest.raises(ValueError, match="finite"):
         critic.line_clear(occ, np.array([np.nan, 0.0]))
+
+
+def test_sight_selection_keeps_the_clear_draws_whose_end_sees_the_target():
+    """A wall 2 m ahead (y in [-1, 1]) hides a target at (3, 0): of three clear draws, the one
+    ending at (1.5, 0) looks at the wall, the ones ending beside it (y = +-1.8) see past its ends."""
+    occ = np.zeros(CFG.shape, dtype=np.float32)
+    centres = CFG.cell_centres()
+    occ[(np.abs(centres[..., 0] - 2.0) < 0.2) & (np.abs(centres[..., 1]) < 1.0)] = 0.9
+    target = np.array([3.0, 0.0])
+    short = np.stack([np.linspace(0.2, 1.5, 8), np.zeros(8)], axis=1)
+    left = np.stack([np.linspace(0.2, 1.5, 8), np.linspace(0.2, 1.8, 8)], axis=1)
+    right = left * [1.0, -1.0]
+    draws = np.stack([short, left, right])
+    cost = sight_costs(occ, draws[:, -1], target, CFG)
+    assert cost[0] == pytest.approx(0.9) and cost[1] < 0.5 and cost[2] < 0.5
+    # the target's own footprint does not block its sight line
+    occ_on_target = occ.copy()
+    occ_on_target[np.linalg.norm(centres - target, axis=-1) < 0.3] = 1.0
+    assert sight_costs(occ_on_target, draws[1:2, -1], target, CFG)[0] < 0.5
+    critic = FreeSpaceCritic(FreeSpaceNet(CFG))
+    assert critic.select(occ, draws).tolist() == [0, 1, 2]            # no target: every clear draw
+    assert critic.select(occ, draws, target).tolist() == [1, 2]       # the two that see it
+    # none sees it (a wall across the whole grid): the clear draws, never none
+    occ[np.abs(centres[..., 0] - 2.0) < 0.2] = 0.9
+    assert critic.select(occ, draws, target).tolist() == [0, 1, 2]
+    # an end point on the target needs no sight line
+    assert sight_costs(occ, target[None], target, CFG)[0] == 0.0

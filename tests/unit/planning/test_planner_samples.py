@@ -33,3 +33,41 @@ def test_samples_give_a_medoid_of_the_draws_and_stay_seeded():
     assert min(np.abs(d - a.waypoints).max() for d in draws) < 1e-5
     with pytest.raises(ValueError, match="samples"):
         DiffusionPlanner(model, samples=0)
+
+
+class _RecordingCritic:
+    """A real (untrained) free-space critic that records the target each selection aims at."""
+
+    def __init__(self):
+        from algorithms.planning.freespace import FreeSpaceCritic, FreeSpaceNet
+        self.inner = FreeSpaceCritic(FreeSpaceNet())
+        self.config, self.targets = self.inner.config, []
+
+    def occupancy(self, images):
+        return self.inner.occupancy(images)
+
+    def refine(self, occ, path):
+        return self.inner.refine(occ, path)
+
+    def select(self, occ, draws, target=None):
+        self.targets.append(None if target is None else np.asarray(target))
+        return self.inner.select(occ, draws, target)
+
+
+@pytest.mark.parametrize("use_box, sight_select, aims", [(True, True, True), (True, False, False), (False, True, False)])
+def test_sight_selection_aims_at_the_box_of_a_box_model_only(use_box, sight_select, aims):
+    from dataclasses import replace
+
+    from algorithms.planning.camera import PinholeCamera
+    torch.manual_seed(0)
+    model = TrajectoryDiffusion(replace(TINY, use_box=use_box)).eval()
+    critic = _RecordingCritic()
+    planner = DiffusionPlanner(model, samples=3, critic=critic, sight_select=sight_select)
+    img = np.random.default_rng(0).integers(0, 255, (120, 160, 3), dtype=np.uint8)
+    box = np.array([0.6, 0.5, 0.1, 0.3])
+    planner.plan(img, box if use_box else None, seed=1)
+    assert len(critic.targets) == 1
+    if aims:   # where the box puts the target: the camera's back-projection of the box
+        np.testing.assert_allclose(critic.targets[0], PinholeCamera().box_to_ground_point(box), rtol=1e-5)
+    else:
+        assert critic.targets[0] is None
