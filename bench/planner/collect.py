@@ -25,6 +25,7 @@ On-disk format (``out_dir``)::
       person       float32 (N, 15)        target colours (4 x rgb), height scale, yaw, gait phase
       structure    int8    (N,)           0 single, 1 double, 2 corridor
       textured     bool    (N,)
+      near         bool    (N,)           tracker ``near_distance_m`` from the target
       index        int64   (N,)           global sample index
 
 CLI: ``python -m bench.planner.collect --out data/planning20k [--samples N] [--workers K] [--seed S]
@@ -55,7 +56,7 @@ from bench.planner.scene import (STRUCTURES, SceneConfig, layout_to_arrays, occu
 log = logging.getLogger(__name__)
 
 FORMAT = "oavat-planning"
-VERSION = 1
+VERSION = 2   # 2: the "near" field (CollectConfig.near_fraction)
 FIELDS: dict[str, str] = {
     "image": "uint8 (N, H, W, 3) RGB tracker view",
     "box": "float32 (N, 4) amodal target box [cx, cy, w, h] / (W, H, W, H), unclipped",
@@ -72,6 +73,7 @@ FIELDS: dict[str, str] = {
     "person": "float32 (N, 15) target shirt/trousers/skin/hair rgb, height scale, yaw rad, gait phase rad",
     "structure": "int8 (N,) 0 single, 1 double, 2 corridor",
     "textured": "bool (N,) randomized textures and lighting",
+    "near": "bool (N,) tracker placed near_distance_m from the target (CollectConfig.near_fraction)",
     "index": "int64 (N,) global sample index",
 }
 
@@ -86,6 +88,11 @@ class CollectConfig:
         max_visible_fraction: keep only samples whose target shows at most this fraction of its pixels.
         min_silhouette_px: the unoccluded target must cover at least this many pixels of the image.
         max_attempts: redraws per sample before giving up (RuntimeError).
+        near_fraction: share of samples (drawn per index from ``default_rng([seed, index, 1])``, so
+            the others are exactly those of ``near_fraction`` 0) whose tracker stands
+            ``near_distance_m`` (min, max) from the target, as a follower at its viewing distance
+            does when the target goes behind something (closed-loop plan ticks: predicted box
+            heights 0.52-0.74 of the image, i.e. 2.2-3.1 m, against 0.28-0.59 for the far layouts).
     """
 
     samples: int = 20000
@@ -96,6 +103,8 @@ class CollectConfig:
     max_visible_fraction: float = 0.35
     min_silhouette_px: int = 60
     max_attempts: int = 500
+    near_fraction: float = 0.5
+    near_distance_m: tuple[float, float] = (1.8, 3.2)
     scene: SceneConfig = field(default_factory=SceneConfig)
     expert: ExpertConfig = field(default_factory=ExpertConfig)
 
@@ -104,6 +113,11 @@ class CollectConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"CollectConfig.{name} must be a positive integer, got {v!r}")
+        if not 0.0 <= self.near_fraction <= 1.0:
+            raise ValueError(f"CollectConfig.near_fraction must be in [0, 1], got {self.near_fraction}")
+        lo, hi = self.near_distance_m
+        if not 0.0 < lo < hi:
+            raise ValueError(f"CollectConfig.near_distance_m must be (min, max) with 0 < min < max, got {self.near_distance_m}")
         if not 0.0 <= self.max_visible_fraction < 1.0:
             raise ValueError(f"CollectConfig.max_visible_fraction must be in [0, 1), got {self.max_visible_fraction}")
 
@@ -117,10 +131,17 @@ def structure_of(index: int) -> str:
     return STRUCTURES[index % len(STRUCTURES)]
 
 
+def is_near(index: int, cfg: CollectConfig) -> bool:
+    """Whether sample ``index`` places the tracker ``cfg.near_distance_m`` from the target (an RNG
+    of its own, so the far samples do not depend on ``near_fraction``)."""
+    return bool(np.random.default_rng([cfg.seed, index, 1]).random() < cfg.near_fraction)
+
+
 def make_sample(index: int, cfg: CollectConfig, stats: dict[str, int] | None = None) -> dict[str, np.ndarray]:
     """Draw until one valid sample for ``index``; returns one row of every field (see module doc)."""
     rng = np.random.default_rng([cfg.seed, index])
     structure, textured = structure_of(index), is_textured(index)
+    near = is_near(index, cfg)
     sc = cfg.scene
     stats = stats if stats is not None else {}
     for _ in range(cfg.max_attempts):
@@ -128,6 +149,9 @@ def make_sample(index: int, cfg: CollectConfig, stats: dict[str, int] | None = N
         layout = sample_layout(rng, structure, sc)
         if layout is None:
             stats["rejected_layout"] = stats.get("rejected_layout", 0) + 1
+            continue
+        if near and not cfg.near_distance_m[0] <= math.dist(layout.tracker[:2], layout.target[:2]) <= cfg.near_distance_m[1]:
+            stats["rejected_not_near"] = stats.get("rejected_not_near", 0) + 1
             continue
         obs = render_layout(layout, sc, textured, rng)
         b = obs.box_px
@@ -161,6 +185,7 @@ def make_sample(index: int, cfg: CollectConfig, stats: dict[str, int] | None = N
             **layout_to_arrays(layout),
             "structure": np.int8(STRUCTURES.index(structure)),
             "textured": np.bool_(textured),
+            "near": np.bool_(near),
             "index": np.int64(index),
         }
     raise RuntimeError(f"sample {index}: no valid scene in {cfg.max_attempts} attempts (stats {stats})")
@@ -278,6 +303,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--shard-size", type=int, default=250, help="samples per shard file (default 250)")
     ap.add_argument("--horizon", type=int, default=8, help="waypoints per trajectory T_p (default 8)")
     ap.add_argument("--max-visible-fraction", type=float, default=0.35)
+    ap.add_argument("--near-fraction", type=float, default=CollectConfig.near_fraction,
+                    help="share of samples whose tracker stands 1.8-3.2 m from the target (default 0.5; 0: data set v1)")
     ap.add_argument("--comfort-weight", type=float, default=ExpertConfig.comfort_weight,
                     help="expert: extra cost per metre of a move right at an obstacle (default 0: shortest paths)")
     ap.add_argument("--comfort-m", type=float, default=ExpertConfig.comfort_m,
@@ -293,6 +320,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         cfg = CollectConfig(samples=args.samples, seed=args.seed, workers=args.workers, shard_size=args.shard_size,
                             horizon=args.horizon, max_visible_fraction=args.max_visible_fraction,
+                            near_fraction=args.near_fraction,
                             expert=ExpertConfig(comfort_weight=args.comfort_weight, comfort_m=args.comfort_m,
                                                 comfort_tube_m=args.comfort_tube_m))
     except ValueError as exc:

@@ -41,7 +41,7 @@ from bench.planner.scene import SceneConfig, layout_from_arrays, render_layout
 from sim.occupancy import OccupancyGrid
 
 EVAL_FIELDS = ("image", "box", "traj", "grid", "grid_origin", "tracker_pose", "target_xy", "structure", "index",
-               "room", "obstacles", "person")
+               "room", "obstacles", "person", "near")
 RENDER_MIN_FRACTION = 0.2
 RENDER_MIN_PIXELS = 4
 
@@ -180,6 +180,9 @@ def evaluate(data: str, full_ckpt: str | None, nobox_ckpt: str | None, split: st
             sel = [r for r, s in zip(rows, arr["structure"]) if s == s_id]
             by[s_name] = summarize(sel)
         result[name]["by_structure"] = by
+        # trackers at a follower's distance (CollectConfig.near_fraction) and the rest
+        result[name]["by_distance"] = {k: summarize([r for r, nr in zip(rows, arr["near"]) if bool(nr) == want])
+                                       for k, want in (("near", True), ("far", False))}
     result["latency_ms"] = None if latency is None else latency[0]
     result["info"] = {"n_samples": n, "split": split, "ddim_steps": ddim_steps, "threads": threads,
                       "samples": samples, "critic": critic, "sight_select": sight_select,

@@ -5,7 +5,7 @@ import numpy as np
 
 from algorithms.planning.camera import PinholeCamera
 from algorithms.planning.geometry import body_to_world, world_to_body
-from bench.planner.collect import CollectConfig, FIELDS, collect, is_textured, make_sample
+from bench.planner.collect import CollectConfig, FIELDS, collect, is_near, is_textured, make_sample
 from bench.planner.dataset import load_arrays, read_manifest, split_of
 from bench.planner.expert import segments_free
 from bench.planner.scene import Layout, SceneConfig, layout_from_arrays, render_layout
@@ -42,6 +42,11 @@ def test_collected_samples_follow_the_rules(small_dataset):
     assert set(a["structure"]) == {0, 1, 2}
     assert a["textured"].sum() == sum(is_textured(i) for i in range(42))
     assert np.all(a["visible_fraction"] <= 0.35)
+    # about half the trackers stand at a follower's distance from the target (1.8-3.2 m), the rest anywhere
+    cfg = CollectConfig(samples=42, seed=5)
+    assert a["near"].tolist() == [is_near(int(i), cfg) for i in a["index"]] and 10 <= a["near"].sum() <= 32
+    dist = np.linalg.norm(a["tracker_pose"][:, :2] - a["target_xy"], axis=1)
+    assert np.all((dist[a["near"]] >= 1.8 - 1e-4) & (dist[a["near"]] <= 3.2 + 1e-4))
     for i in range(n):
         raw = OccupancyGrid(a["grid"][i], manifest["grid"]["resolution"], tuple(map(float, a["grid_origin"][i])))
         pose = a["tracker_pose"][i].astype(np.float64)
@@ -97,3 +102,14 @@ def test_seeded_and_worker_independent(small_dataset, tmp_path):
 def test_splits_are_disjoint():
     s = split_of(np.arange(100))
     assert (s == "val").sum() == 5 and (s == "test").sum() == 5 and (s == "train").sum() == 90
+
+
+def test_far_samples_do_not_depend_on_the_near_fraction():
+    """The near rule has an RNG of its own: a far sample is the same with or without near samples."""
+    cfg = CollectConfig(samples=42, seed=5)
+    far = next(i for i in range(42) if not is_near(i, cfg))
+    a = make_sample(far, cfg)
+    b = make_sample(far, CollectConfig(samples=42, seed=5, near_fraction=0.0))
+    np.testing.assert_array_equal(a["image"], b["image"])
+    np.testing.assert_array_equal(a["traj"], b["traj"])
+    assert not any(is_near(i, CollectConfig(near_fraction=0.0)) for i in range(50))
