@@ -1,0 +1,64 @@
+"""Closed-loop plan states re-planned offline (`oavat planner replay`): recording and scoring."""
+import json
+
+import numpy as np
+import pytest
+
+from bench.planner import replay
+from sim.occupancy import OccupancyGrid
+
+
+def _wall_state(path):
+    """One state: drone at the origin facing +x, a wall 2 m ahead (y in [-1, 1]), the target 1 m
+    behind it at (3, 0) walking left (+y) 1 m per second; 10 x 10 m room at 0.1 m."""
+    g = np.zeros((100, 100), dtype=bool)
+    xs = -5 + np.arange(100) * 0.1
+    g[np.ix_((xs >= -1.0) & (xs <= 1.0), (xs >= 1.9) & (xs <= 2.1))] = True
+    future = np.array([[[3.0, 0.0], [3.0, 1.0], [3.0, 2.0], [3.0, 3.0]]])
+    rng = np.random.default_rng(0)
+    np.savez_compressed(path, image=rng.integers(0, 255, (1, 120, 160, 3), dtype=np.uint8),
+                        box=np.array([[0.5, 0.62, 0.16, 0.4]]), truebox=np.array([[0.5, 0.62, 0.16, 0.4]]),
+                        pose=np.zeros((1, 3)), future=future, seed=np.array([0]), success=np.array([False]),
+                        grid=g, origin=np.array([-5.0, -5.0]), resolution=np.float64(0.1))
+    return OccupancyGrid(g, 0.1, (-5.0, -5.0))
+
+
+def test_score_measures_sight_lines_collisions_and_length(tmp_path, capsys):
+    _wall_state(tmp_path / "s.npz")
+    res = replay.score([tmp_path / "s.npz"], ["stay", "straight", "full", "nobox"])
+    assert res["states"] == 1 and res["future_s"] == [0.0, 1.0, 2.0, 3.0]
+    # staying put: the wall hides the target until it walks out beyond the wall's end (y > 1)
+    assert res["stay"]["los_at_end"] == [0.0, 0.0, 1.0, 1.0]
+    assert res["stay"]["collision_rate"] == 0.0 and res["stay"]["length_m"] == 0.0
+    # the straight line to 2.5 m short of a target ~2.5 m away barely moves and sees nothing behind the wall
+    assert res["straight"]["los_at_end"][0] == 0.0
+    for name in ("full", "nobox"):
+        assert 0.0 <= res[name]["collision_rate"] <= 1.0 and res[name]["length_m"] > 0.0
+    assert res["expert"]["reachable"] == 1.0 and res["expert"]["length_m"] > 0.5
+    assert replay.main(["score", str(tmp_path), "--variants", "stay", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["stay"]["los_at_end"] == [0.0, 0.0, 1.0, 1.0]
+
+
+def test_unknown_variant_and_no_states_are_clear_errors(tmp_path, capsys):
+    _wall_state(tmp_path / "s.npz")
+    with pytest.raises(ValueError, match="unknown variants"):
+        replay.score([tmp_path / "s.npz"], ["nope"])
+    assert replay.main(["score", str(tmp_path / "missing")]) == 2
+    assert "not found" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert replay.main(["score", str(tmp_path / "empty")]) == 2
+    assert "no .npz" in capsys.readouterr().err
+
+
+def test_record_keeps_the_planner_calls_of_a_real_episode(tmp_path):
+    """A real lock-step episode on the occlusion map: every stored state is one the planner was
+    asked to plan on, with the drone's pose and the target's future positions."""
+    states = replay.record_map("oavat", "occlusion_single", 1, 2000, max_steps=500, progress=lambda s: None)
+    assert states is not None   # episode 2000 of this map loses its target behind the wall
+    n = len(states["box"])
+    assert states["image"].shape == (n, 120, 160, 3) and states["future"].shape == (n, 4, 2)
+    assert np.all(np.isfinite(states["box"])) and np.all(states["box"][:, 2:] > 0)
+    assert np.all(np.linalg.norm(np.diff(states["future"], axis=1), axis=2) <= 0.2 * 10 + 1e-6)  # walking speed
+    assert states["grid"].dtype == bool and states["grid"].any()
+    with pytest.raises(ValueError, match="no planner"):
+        replay.record_map("oavat-pid", "occlusion_single", 1, 2000, max_steps=20, progress=lambda s: None)
