@@ -93,6 +93,8 @@ class CollectConfig:
             ``near_distance_m`` (min, max) from the target, as a follower at its viewing distance
             does when the target goes behind something (closed-loop plan ticks: predicted box
             heights 0.52-0.74 of the image, i.e. 2.2-3.1 m, against 0.28-0.59 for the far layouts).
+            0 (the shipped data set): tried at 0.5 in session 17, the planners trained on it planned
+            worse on closed-loop states (``bench.planner.replay``; algorithms/README.md).
     """
 
     samples: int = 20000
@@ -103,7 +105,7 @@ class CollectConfig:
     max_visible_fraction: float = 0.35
     min_silhouette_px: int = 60
     max_attempts: int = 500
-    near_fraction: float = 0.5
+    near_fraction: float = 0.0
     near_distance_m: tuple[float, float] = (1.8, 3.2)
     scene: SceneConfig = field(default_factory=SceneConfig)
     expert: ExpertConfig = field(default_factory=ExpertConfig)
@@ -304,7 +306,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--horizon", type=int, default=8, help="waypoints per trajectory T_p (default 8)")
     ap.add_argument("--max-visible-fraction", type=float, default=0.35)
     ap.add_argument("--near-fraction", type=float, default=CollectConfig.near_fraction,
-                    help="share of samples whose tracker stands 1.8-3.2 m from the target (default 0.5; 0: data set v1)")
+                    help="share of samples whose tracker stands 1.8-3.2 m from the target (default 0: the shipped data set)")
     ap.add_argument("--comfort-weight", type=float, default=ExpertConfig.comfort_weight,
                     help="expert: extra cost per metre of a move right at an obstacle (default 0: shortest paths)")
     ap.add_argument("--comfort-m", type=float, default=ExpertConfig.comfort_m,

@@ -43,7 +43,7 @@ def test_collected_samples_follow_the_rules(small_dataset):
     assert a["textured"].sum() == sum(is_textured(i) for i in range(42))
     assert np.all(a["visible_fraction"] <= 0.35)
     # about half the trackers stand at a follower's distance from the target (1.8-3.2 m), the rest anywhere
-    cfg = CollectConfig(samples=42, seed=5)
+    cfg = CollectConfig(samples=42, seed=5, near_fraction=0.5)
     assert a["near"].tolist() == [is_near(int(i), cfg) for i in a["index"]] and 10 <= a["near"].sum() <= 32
     dist = np.linalg.norm(a["tracker_pose"][:, :2] - a["target_xy"], axis=1)
     assert np.all((dist[a["near"]] >= 1.8 - 1e-4) & (dist[a["near"]] <= 3.2 + 1e-4))
@@ -87,13 +87,13 @@ def test_stored_layout_re_renders_the_same_view(small_dataset):
 def test_seeded_and_worker_independent(small_dataset, tmp_path):
     root, _ = small_dataset
     a = load_arrays(root, None, ["image", "traj", "box"])
-    again = make_sample(7, CollectConfig(samples=42, seed=5))
+    again = make_sample(7, CollectConfig(samples=42, seed=5, near_fraction=0.5))
     np.testing.assert_array_equal(again["image"], a["image"][7])
     np.testing.assert_array_equal(again["traj"], a["traj"][7])
-    other = make_sample(7, CollectConfig(samples=42, seed=6))
+    other = make_sample(7, CollectConfig(samples=42, seed=6, near_fraction=0.5))
     assert not np.array_equal(other["image"], a["image"][7])
     # two worker processes write the same bytes as one
-    collect(CollectConfig(samples=6, workers=2, shard_size=3, seed=5), tmp_path, progress=lambda s: None)
+    collect(CollectConfig(samples=6, workers=2, shard_size=3, seed=5, near_fraction=0.5), tmp_path, progress=lambda s: None)
     b = load_arrays(tmp_path, None, ["image", "traj"])
     np.testing.assert_array_equal(b["image"], a["image"][:6])
     assert read_manifest(tmp_path)["samples"] == 6
@@ -106,7 +106,7 @@ def test_splits_are_disjoint():
 
 def test_far_samples_do_not_depend_on_the_near_fraction():
     """The near rule has an RNG of its own: a far sample is the same with or without near samples."""
-    cfg = CollectConfig(samples=42, seed=5)
+    cfg = CollectConfig(samples=42, seed=5, near_fraction=0.5)
     far = next(i for i in range(42) if not is_near(i, cfg))
     a = make_sample(far, cfg)
     b = make_sample(far, CollectConfig(samples=42, seed=5, near_fraction=0.0))
