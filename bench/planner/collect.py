@@ -26,6 +26,7 @@ On-disk format (``out_dir``)::
       structure    int8    (N,)           0 single, 1 double, 2 corridor
       textured     bool    (N,)
       near         bool    (N,)           tracker ``near_distance_m`` from the target
+      long_wall    bool    (N,)           single/double built of long thin walls (``long_wall_fraction``)
       index        int64   (N,)           global sample index
 
 CLI: ``python -m bench.planner.collect --out data/planning20k [--samples N] [--workers K] [--seed S]
@@ -56,7 +57,7 @@ from bench.planner.scene import (STRUCTURES, SceneConfig, layout_to_arrays, occu
 log = logging.getLogger(__name__)
 
 FORMAT = "oavat-planning"
-VERSION = 2   # 2: the "near" field (CollectConfig.near_fraction)
+VERSION = 3   # 2: the "near" field (CollectConfig.near_fraction); 3: "long_wall"
 FIELDS: dict[str, str] = {
     "image": "uint8 (N, H, W, 3) RGB tracker view",
     "box": "float32 (N, 4) amodal target box [cx, cy, w, h] / (W, H, W, H), unclipped",
@@ -74,6 +75,7 @@ FIELDS: dict[str, str] = {
     "structure": "int8 (N,) 0 single, 1 double, 2 corridor",
     "textured": "bool (N,) randomized textures and lighting",
     "near": "bool (N,) tracker placed near_distance_m from the target (CollectConfig.near_fraction)",
+    "long_wall": "bool (N,) single/double structure of long thin walls (CollectConfig.long_wall_fraction)",
     "index": "int64 (N,) global sample index",
 }
 
@@ -95,6 +97,9 @@ class CollectConfig:
             heights 0.52-0.74 of the image, i.e. 2.2-3.1 m, against 0.28-0.59 for the far layouts).
             0 (the shipped data set): tried at 0.5 in session 17, the planners trained on it planned
             worse on closed-loop states (``bench.planner.replay``; algorithms/README.md).
+        long_wall_fraction: share of single and double samples (drawn per index from
+            ``default_rng([seed, index, 2])``; the others are exactly those of fraction 0) built of
+            long thin walls like the occlusion maps' (``scene._canonical``) instead of 0.6-3 m boxes.
     """
 
     samples: int = 20000
@@ -107,6 +112,7 @@ class CollectConfig:
     max_attempts: int = 500
     near_fraction: float = 0.0
     near_distance_m: tuple[float, float] = (1.8, 3.2)
+    long_wall_fraction: float = 0.0
     scene: SceneConfig = field(default_factory=SceneConfig)
     expert: ExpertConfig = field(default_factory=ExpertConfig)
 
@@ -115,8 +121,9 @@ class CollectConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"CollectConfig.{name} must be a positive integer, got {v!r}")
-        if not 0.0 <= self.near_fraction <= 1.0:
-            raise ValueError(f"CollectConfig.near_fraction must be in [0, 1], got {self.near_fraction}")
+        for name in ("near_fraction", "long_wall_fraction"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"CollectConfig.{name} must be in [0, 1], got {getattr(self, name)}")
         lo, hi = self.near_distance_m
         if not 0.0 < lo < hi:
             raise ValueError(f"CollectConfig.near_distance_m must be (min, max) with 0 < min < max, got {self.near_distance_m}")
@@ -139,16 +146,22 @@ def is_near(index: int, cfg: CollectConfig) -> bool:
     return bool(np.random.default_rng([cfg.seed, index, 1]).random() < cfg.near_fraction)
 
 
+def is_long_wall(index: int, cfg: CollectConfig) -> bool:
+    """Whether sample ``index`` (single or double only) is built of long walls (an RNG of its own)."""
+    return (structure_of(index) != "corridor"
+            and bool(np.random.default_rng([cfg.seed, index, 2]).random() < cfg.long_wall_fraction))
+
+
 def make_sample(index: int, cfg: CollectConfig, stats: dict[str, int] | None = None) -> dict[str, np.ndarray]:
     """Draw until one valid sample for ``index``; returns one row of every field (see module doc)."""
     rng = np.random.default_rng([cfg.seed, index])
     structure, textured = structure_of(index), is_textured(index)
-    near = is_near(index, cfg)
+    near, long_wall = is_near(index, cfg), is_long_wall(index, cfg)
     sc = cfg.scene
     stats = stats if stats is not None else {}
     for _ in range(cfg.max_attempts):
         stats["attempts"] = stats.get("attempts", 0) + 1
-        layout = sample_layout(rng, structure, sc)
+        layout = sample_layout(rng, structure, sc, long_wall)
         if layout is None:
             stats["rejected_layout"] = stats.get("rejected_layout", 0) + 1
             continue
@@ -188,6 +201,7 @@ def make_sample(index: int, cfg: CollectConfig, stats: dict[str, int] | None = N
             "structure": np.int8(STRUCTURES.index(structure)),
             "textured": np.bool_(textured),
             "near": np.bool_(near),
+            "long_wall": np.bool_(long_wall),
             "index": np.int64(index),
         }
     raise RuntimeError(f"sample {index}: no valid scene in {cfg.max_attempts} attempts (stats {stats})")
@@ -307,6 +321,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--max-visible-fraction", type=float, default=0.35)
     ap.add_argument("--near-fraction", type=float, default=CollectConfig.near_fraction,
                     help="share of samples whose tracker stands 1.8-3.2 m from the target (default 0: the shipped data set)")
+    ap.add_argument("--long-wall-fraction", type=float, default=CollectConfig.long_wall_fraction,
+                    help="share of single/double samples built of long thin walls like the occlusion maps' (default 0)")
     ap.add_argument("--comfort-weight", type=float, default=ExpertConfig.comfort_weight,
                     help="expert: extra cost per metre of a move right at an obstacle (default 0: shortest paths)")
     ap.add_argument("--comfort-m", type=float, default=ExpertConfig.comfort_m,
@@ -322,7 +338,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         cfg = CollectConfig(samples=args.samples, seed=args.seed, workers=args.workers, shard_size=args.shard_size,
                             horizon=args.horizon, max_visible_fraction=args.max_visible_fraction,
-                            near_fraction=args.near_fraction,
+                            near_fraction=args.near_fraction, long_wall_fraction=args.long_wall_fraction,
                             expert=ExpertConfig(comfort_weight=args.comfort_weight, comfort_m=args.comfort_m,
                                                 comfort_tube_m=args.comfort_tube_m))
     except ValueError as exc:

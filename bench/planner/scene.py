@@ -89,11 +89,32 @@ def _rot_box(k: int, ob: Obstacle) -> Obstacle:
     return Obstacle(cx, cy, hx, hy, ob.height, ob.kind)
 
 
-def _canonical(rng: np.random.Generator, structure: str) -> tuple[list[Obstacle], tuple[float, float], tuple[float, float]]:
-    """Obstacles, target (x, y) and tracker (x, y) in the structure's own frame."""
+def _canonical(rng: np.random.Generator, structure: str,
+               long_walls: bool = False) -> tuple[list[Obstacle], tuple[float, float], tuple[float, float]]:
+    """Obstacles, target (x, y) and tracker (x, y) in the structure's own frame.
+
+    ``long_walls`` swaps the boxes of ``single`` and ``double`` for thin walls of the benchmark maps'
+    size (single: 0.2-0.4 m thick, 4-9 m long, 2.4-3.6 m high; double: two 2.5-6 m walls, 1.0-2.6 m
+    gap); ``corridor`` is unchanged.
+    """
     u = rng.uniform
     r = PERSON_RADIUS_M
-    if structure == "single":
+    if structure == "single" and long_walls:
+        hx, hy = u(0.1, 0.2), u(2.0, 4.5)
+        obs = [Obstacle(0.0, 0.0, hx, hy, u(2.4, 3.6), "occluder")]
+        target = (hx + r + u(0.05, 0.4), u(-hy, hy))
+        side = 1.0 if rng.random() < 0.5 else -1.0
+        tracker = (u(-hx - 2.0, hx), side * (hy + u(0.8, 3.0)))
+    elif structure == "double" and long_walls:
+        t, g = u(0.2, 0.4), u(1.0, 2.6)
+        la, lb = u(2.5, 6.0), u(2.5, 6.0)
+        hgt = u(2.4, 3.6)
+        obs = [Obstacle(0.0, g / 2 + la / 2, t / 2, la / 2, hgt, "occluder"),
+               Obstacle(0.0, -g / 2 - lb / 2, t / 2, lb / 2, hgt, "occluder")]
+        ty = u(g / 2 + 0.2, g / 2 + la) if rng.random() < 0.5 else -u(g / 2 + 0.2, g / 2 + lb)
+        target = (t / 2 + r + u(0.05, 0.5), ty)
+        tracker = (-u(1.5, 3.5), u(-g / 2 - lb, g / 2 + la))
+    elif structure == "single":
         hx, hy = u(0.3, 1.2), u(0.4, 1.5)
         obs = [Obstacle(0.0, 0.0, hx, hy, u(1.9, 2.6), "occluder")]
         target = (hx + r + u(0.05, 0.4), u(-hy, hy))
@@ -126,9 +147,11 @@ def _overlaps(ob: Obstacle, others: list[Obstacle], margin: float) -> bool:
     return any(abs(ob.cx - o.cx) < ob.hx + o.hx + margin and abs(ob.cy - o.cy) < ob.hy + o.hy + margin for o in others)
 
 
-def sample_layout(rng: np.random.Generator, structure: str, cfg: SceneConfig) -> Layout | None:
-    """One random layout of ``structure``; None when this draw is geometrically invalid."""
-    obs, target, tracker = _canonical(rng, structure)
+def sample_layout(rng: np.random.Generator, structure: str, cfg: SceneConfig,
+                  long_walls: bool = False) -> Layout | None:
+    """One random layout of ``structure`` (``long_walls``: see ``_canonical``); None when this draw
+    is geometrically invalid."""
+    obs, target, tracker = _canonical(rng, structure, long_walls)
     k = int(rng.integers(4))
     obs = [_rot_box(k, o) for o in obs]
     target, tracker = _rot(k, *target), _rot(k, *tracker)

@@ -5,7 +5,8 @@ import numpy as np
 
 from algorithms.planning.camera import PinholeCamera
 from algorithms.planning.geometry import body_to_world, world_to_body
-from bench.planner.collect import CollectConfig, FIELDS, collect, is_near, is_textured, make_sample
+from bench.planner.collect import (CollectConfig, FIELDS, collect, is_long_wall, is_near, is_textured, make_sample,
+                                   structure_of)
 from bench.planner.dataset import load_arrays, read_manifest, split_of
 from bench.planner.expert import segments_free
 from bench.planner.scene import Layout, SceneConfig, layout_from_arrays, render_layout
@@ -113,3 +114,24 @@ def test_far_samples_do_not_depend_on_the_near_fraction():
     np.testing.assert_array_equal(a["image"], b["image"])
     np.testing.assert_array_equal(a["traj"], b["traj"])
     assert not any(is_near(i, CollectConfig(near_fraction=0.0)) for i in range(50))
+
+
+def test_long_wall_samples_are_built_of_long_thin_walls():
+    """Single and double samples drawn as long walls have the occlusion maps' thin 2.5-9 m walls,
+    still hide the target, and the other samples are those of fraction 0."""
+    cfg = CollectConfig(samples=42, seed=5, long_wall_fraction=1.0)
+    assert not any(is_long_wall(i, cfg) for i in range(42) if structure_of(i) == "corridor")
+    for index in (0, 1):  # single, double
+        assert is_long_wall(index, cfg)
+        row = make_sample(index, cfg)
+        walls = row["obstacles"][~np.isnan(row["obstacles"][:, 0])]
+        walls = walls[walls[:, 5] == 0]  # the occluders (kind 0), not the clutter
+        assert len(walls) == index + 1 and bool(row["long_wall"])
+        thin, long_ = np.minimum(walls[:, 2], walls[:, 3]), np.maximum(walls[:, 2], walls[:, 3])
+        assert np.all(thin <= 0.2 + 1e-6) and np.all(long_ >= 1.25 - 1e-6), walls
+        assert row["visible_fraction"] <= 0.35
+    half = CollectConfig(samples=42, seed=5, long_wall_fraction=0.5)
+    short = next(i for i in range(42) if structure_of(i) == "single" and not is_long_wall(i, half))
+    a, b = make_sample(short, half), make_sample(short, CollectConfig(samples=42, seed=5))
+    np.testing.assert_array_equal(a["image"], b["image"])
+    assert not bool(a["long_wall"])
