@@ -99,31 +99,21 @@ def _canonical(rng: np.random.Generator, structure: str,
     """
     u = rng.uniform
     r = PERSON_RADIUS_M
-    if structure == "single" and long_walls:
-        hx, hy = u(0.1, 0.2), u(2.0, 4.5)
-        obs = [Obstacle(0.0, 0.0, hx, hy, u(2.4, 3.6), "occluder")]
-        target = (hx + r + u(0.05, 0.4), u(-hy, hy))
-        side = 1.0 if rng.random() < 0.5 else -1.0
-        tracker = (u(-hx - 2.0, hx), side * (hy + u(0.8, 3.0)))
-    elif structure == "double" and long_walls:
-        t, g = u(0.2, 0.4), u(1.0, 2.6)
-        la, lb = u(2.5, 6.0), u(2.5, 6.0)
-        hgt = u(2.4, 3.6)
-        obs = [Obstacle(0.0, g / 2 + la / 2, t / 2, la / 2, hgt, "occluder"),
-               Obstacle(0.0, -g / 2 - lb / 2, t / 2, lb / 2, hgt, "occluder")]
-        ty = u(g / 2 + 0.2, g / 2 + la) if rng.random() < 0.5 else -u(g / 2 + 0.2, g / 2 + lb)
-        target = (t / 2 + r + u(0.05, 0.5), ty)
-        tracker = (-u(1.5, 3.5), u(-g / 2 - lb, g / 2 + la))
-    elif structure == "single":
-        hx, hy = u(0.3, 1.2), u(0.4, 1.5)
-        obs = [Obstacle(0.0, 0.0, hx, hy, u(1.9, 2.6), "occluder")]
+    # Draw ranges (metres) of the box-sized occluders and of the long walls; the draws are made in
+    # the same order either way, so a sample's RNG stream does not depend on the flag.
+    if structure == "single":
+        half_t, half_len, height = ((0.1, 0.2), (2.0, 4.5), (2.4, 3.6)) if long_walls else ((0.3, 1.2), (0.4, 1.5), (1.9, 2.6))
+        hx, hy = u(*half_t), u(*half_len)
+        obs = [Obstacle(0.0, 0.0, hx, hy, u(*height), "occluder")]
         target = (hx + r + u(0.05, 0.4), u(-hy, hy))
         side = 1.0 if rng.random() < 0.5 else -1.0
         tracker = (u(-hx - 2.0, hx), side * (hy + u(0.8, 3.0)))
     elif structure == "double":
-        t, g = u(0.3, 0.8), u(1.0, 1.8)
-        la, lb = u(1.0, 2.5), u(1.0, 2.5)
-        hgt = u(1.9, 2.6)
+        thick, gap, length, height = (((0.2, 0.4), (1.0, 2.6), (2.5, 6.0), (2.4, 3.6)) if long_walls
+                                      else ((0.3, 0.8), (1.0, 1.8), (1.0, 2.5), (1.9, 2.6)))
+        t, g = u(*thick), u(*gap)
+        la, lb = u(*length), u(*length)
+        hgt = u(*height)
         obs = [Obstacle(0.0, g / 2 + la / 2, t / 2, la / 2, hgt, "occluder"),
                Obstacle(0.0, -g / 2 - lb / 2, t / 2, lb / 2, hgt, "occluder")]
         ty = u(g / 2 + 0.2, g / 2 + la) if rng.random() < 0.5 else -u(g / 2 + 0.2, g / 2 + lb)
