@@ -140,16 +140,20 @@ def structure_of(index: int) -> str:
     return STRUCTURES[index % len(STRUCTURES)]
 
 
+def _drawn(index: int, cfg: CollectConfig, stream: int, fraction: float) -> bool:
+    """A per-index coin with probability ``fraction`` from an RNG stream of its own (1: near,
+    2: long walls), so a sample's other draws do not depend on that option's fraction."""
+    return bool(np.random.default_rng([cfg.seed, index, stream]).random() < fraction)
+
+
 def is_near(index: int, cfg: CollectConfig) -> bool:
-    """Whether sample ``index`` places the tracker ``cfg.near_distance_m`` from the target (an RNG
-    of its own, so the far samples do not depend on ``near_fraction``)."""
-    return bool(np.random.default_rng([cfg.seed, index, 1]).random() < cfg.near_fraction)
+    """Whether sample ``index`` places the tracker ``cfg.near_distance_m`` from the target."""
+    return _drawn(index, cfg, 1, cfg.near_fraction)
 
 
 def is_long_wall(index: int, cfg: CollectConfig) -> bool:
-    """Whether sample ``index`` (single or double only) is built of long walls (an RNG of its own)."""
-    return (structure_of(index) != "corridor"
-            and bool(np.random.default_rng([cfg.seed, index, 2]).random() < cfg.long_wall_fraction))
+    """Whether sample ``index`` (single or double only) is built of long walls."""
+    return structure_of(index) != "corridor" and _drawn(index, cfg, 2, cfg.long_wall_fraction)
 
 
 def make_sample(index: int, cfg: CollectConfig, stats: dict[str, int] | None = None) -> dict[str, np.ndarray]:
