@@ -49,7 +49,9 @@ def load_planner(checkpoint: str, steps: Optional[int] = None, threads: Optional
         torch.set_num_threads(threads)
     path = FsPath(checkpoint) if checkpoint else DEFAULT_CHECKPOINT
     crit = None if critic == "none" or samples < 2 else (FsPath(critic) if critic else DEFAULT_CRITIC)
-    return DiffusionPlanner.load(path, num_steps=steps, samples=samples, critic=crit)
+    planner = DiffusionPlanner.load(path, num_steps=steps, samples=samples, critic=crit)
+    planner.warm_up()  # the first plan in a loss should not pay for set-up
+    return planner
 
 
 class PlannerLogic:

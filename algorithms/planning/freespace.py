@@ -224,27 +224,29 @@ class FreeSpaceCritic:
         if rc.blur_cells > 0:
             import cv2
             f = cv2.GaussianBlur(f, (0, 0), rc.blur_cells)
-        gx, gy = np.gradient(f, self.config.cell_m)  # per metre along x (rows) and y (columns)
+        field = np.stack(np.gradient(f, self.config.cell_m), axis=-1)  # (rows, cols, 2) per metre along x, y
         w = w0.copy()
+        n = len(w)
+        zero = np.zeros((1, 2))
         for _ in range(rc.iterations):
-            mids = 0.5 * (np.vstack([np.zeros((1, 2)), w[:-1]]) + w)
-            g = _sample_field(gx, gy, w, self.config)
-            gm = _sample_field(gx, gy, mids, self.config)
-            g += 0.5 * gm + 0.5 * np.vstack([gm[1:], np.zeros((1, 2))])  # a midpoint moves both its ends
+            mids = 0.5 * (np.vstack([zero, w[:-1]]) + w)
+            both = _sample_field(field, np.vstack([w, mids]), self.config)  # waypoints, then midpoints
+            g, gm = both[:n], both[n:]
+            g += 0.5 * gm + 0.5 * np.vstack([gm[1:], zero])  # a midpoint moves both its ends
             w = w - rc.step_m2 * g - rc.anchor * (w - w0)
         return w
 
 
-def _sample_field(gx: np.ndarray, gy: np.ndarray, pts: np.ndarray, config: FreeSpaceConfig) -> np.ndarray:
-    """Bilinear samples of the gradient field at (N, 2) body-frame points (clamped to the grid) -> (N, 2)."""
-    nx, ny = gx.shape
+def _sample_field(field: np.ndarray, pts: np.ndarray, config: FreeSpaceConfig) -> np.ndarray:
+    """Bilinear samples of a (rows, cols, 2) gradient field at (N, 2) body-frame points (clamped
+    to the grid) -> (N, 2)."""
+    nx, ny = field.shape[:2]
     i = np.clip((pts[:, 0] - config.x_min) / config.cell_m - 0.5, 0.0, nx - 1.001)
     j = np.clip((pts[:, 1] - config.y_min) / config.cell_m - 0.5, 0.0, ny - 1.001)
     i0, j0 = np.floor(i).astype(int), np.floor(j).astype(int)
-    di, dj = i - i0, j - j0
-    out = [f[i0, j0] * (1 - di) * (1 - dj) + f[i0 + 1, j0] * di * (1 - dj) + f[i0, j0 + 1] * (1 - di) * dj
-           + f[i0 + 1, j0 + 1] * di * dj for f in (gx, gy)]
-    return np.stack(out, axis=1)
+    di, dj = (i - i0)[:, None], (j - j0)[:, None]
+    return (field[i0, j0] * (1 - di) * (1 - dj) + field[i0 + 1, j0] * di * (1 - dj)
+            + field[i0, j0 + 1] * (1 - di) * dj + field[i0 + 1, j0 + 1] * di * dj)
 
 
 # ----------------------------------------------------------------------------- labels and files

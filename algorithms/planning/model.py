@@ -253,15 +253,22 @@ class TrajectoryDiffusion(nn.Module):
     # -- inference
     @torch.no_grad()
     def sample(self, images: torch.Tensor, boxes: torch.Tensor | None, num_steps: int | None = None,
-               generator: torch.Generator | None = None) -> torch.Tensor:
-        """DDIM sampling (eta = 0): -> (B, T, 2) body-frame metres. Blocking, CPU/GPU bound.
+               generator: torch.Generator | None = None, draws: int = 1) -> torch.Tensor:
+        """DDIM sampling (eta = 0): -> (B * draws, T, 2) body-frame metres, each input's ``draws``
+        paths consecutive. Blocking, CPU/GPU bound.
 
-        The initial noise is drawn on the CPU from ``generator`` (a CPU generator), so a seed gives
-        the same path on every device. Not thread-safe (the scheduler holds the timesteps).
+        Each input is encoded once and its condition repeated for its draws (the same result as
+        repeating the input, without encoding one image ``draws`` times). The initial noise is
+        drawn on the CPU from ``generator`` (a CPU generator), so a seed gives the same path on
+        every device. Not thread-safe (the scheduler holds the timesteps).
         """
+        if draws < 1:
+            raise ValueError(f"draws must be >= 1, got {draws}")
         steps = num_steps or self.config.num_inference_steps
         cond = self.encode(images, boxes)
-        x = torch.randn((images.shape[0], self.config.horizon, 2), generator=generator).to(cond.device)
+        if draws > 1:
+            cond = cond.repeat_interleave(draws, dim=0)
+        x = torch.randn((cond.shape[0], self.config.horizon, 2), generator=generator).to(cond.device)
         sched = self.infer_scheduler
         sched.set_timesteps(steps, device=cond.device)
         for t in sched.timesteps:

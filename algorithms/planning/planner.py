@@ -2,7 +2,8 @@
 
 Both return a :class:`Path` of ``T_p`` body-frame waypoints (x forward, y left, metres) relative to
 the tracker's pose when the image was taken; the start point (0, 0) is implied, not included.
-``plan`` blocks for the duration of inference (diffusion: ~20 ms with 8 DDIM steps on one CPU core).
+``plan`` blocks for the duration of inference (diffusion, 5 draws + critic, 8 DDIM steps: ~70 ms on one
+core of the 2-core CI machine; ``oavat bench planner-latency``).
 """
 from __future__ import annotations
 
@@ -80,15 +81,20 @@ def _check_box(box_norm: np.ndarray | None) -> np.ndarray:
     return b
 
 
+def torch_device_is_cpu(device: str) -> bool:
+    return str(device).split(":")[0] == "cpu"
+
+
 class DiffusionPlanner:
     """OA-VAT occlusion-aware planner: DDIM sampling of a trajectory given image (+ box).
 
     Not thread-safe: use one instance per thread. Latency follows torch's intra-op thread count
-    (set it with ``torch.set_num_threads``; 1 thread: ~21 ms for 8 DDIM steps on this CPU).
+    (set it with ``torch.set_num_threads``; see ``oavat bench planner-latency``).
     """
 
     def __init__(self, model: TrajectoryDiffusion, num_steps: int | None = None, device: str = "cpu",
-                 samples: int = 1, critic: "FreeSpaceCritic | None" = None, sight_select: bool = True) -> None:
+                 samples: int = 1, critic: "FreeSpaceCritic | None" = None, sight_select: bool = True,
+                 fast_cpu: bool = True) -> None:
         """Wrap a model; ``num_steps`` DDIM steps per plan (default: the model config's).
 
         ``samples`` > 1 draws that many paths per plan (one batch) and returns their medoid, the
@@ -98,9 +104,16 @@ class DiffusionPlanner:
         ``algorithms.planning.freespace``). ``sight_select`` (a box model with a critic): of
         those, the draws whose end point the critic predicts to see where the box puts the
         target, when any does (``FreeSpaceCritic.select(target=...)``); a no-box model has no
-        box to aim at and keeps the plain critic selection.
+        box to aim at and keeps the plain critic selection. ``fast_cpu`` (CPU only): sample
+        with a copy of the model whose U-Net runs its 1-D convolutions as GEMMs, as a frozen
+        TorchScript graph (``algorithms.planning.cpu_inference``; the same paths to float
+        rounding, ~2.5x faster per DDIM step on this CPU); ``self.model`` stays the model given
+        (a change to its weights later is not seen by the copy).
         """
         self.model = model.to(device).eval()
+        from algorithms.planning.cpu_inference import fast_cpu_copy
+        self.fast_cpu = bool(fast_cpu) and torch_device_is_cpu(device)
+        self._sampler = fast_cpu_copy(self.model) if self.fast_cpu else self.model
         self.device = device
         self.num_steps = int(num_steps or model.config.num_inference_steps)
         if not 1 <= self.num_steps <= model.config.num_train_timesteps:
@@ -115,7 +128,7 @@ class DiffusionPlanner:
     @classmethod
     def load(cls, path: str | os.PathLike[str], num_steps: int | None = None, device: str = "cpu",
              samples: int = 1, critic: "str | os.PathLike[str] | FreeSpaceCritic | None" = None,
-             sight_select: bool = True) -> "DiffusionPlanner":
+             sight_select: bool = True, fast_cpu: bool = True) -> "DiffusionPlanner":
         """Load a checkpoint written by ``algorithms.planning.checkpoint.save_checkpoint``;
         ``critic``: a free-space critic or the path of its checkpoint (None: plain medoid).
 
@@ -128,7 +141,13 @@ class DiffusionPlanner:
             from algorithms.planning.freespace import FreeSpaceCritic
             critic = FreeSpaceCritic.load(critic, device=device)
         return cls(model, num_steps=num_steps, device=device, samples=samples, critic=critic,
-                   sight_select=sight_select)
+                   sight_select=sight_select, fast_cpu=fast_cpu)
+
+    def warm_up(self) -> None:
+        """Plan once on a blank image, so that the first real plan does not pay for the fast
+        copy's U-Net tracing (~0.3 s) or torch's first-call set-up. Blocking."""
+        cfg = self.model.config
+        self.plan(np.zeros((cfg.image_height, cfg.image_width, 3), np.uint8), np.array([0.5, 0.5, 0.1, 0.3]), seed=0)
 
     @property
     def uses_box(self) -> bool:
@@ -178,22 +197,19 @@ class DiffusionPlanner:
 
         k = self.samples
         with torch.inference_mode():
-            if k > 1:
-                images = images.repeat_interleave(k, dim=0)
-                boxes = None if boxes is None else boxes.repeat_interleave(k, dim=0)
-            x = self.model.sample(images.to(self.device), None if boxes is None else boxes.to(self.device),
-                                  self.num_steps, generator=generator)
+            x = self._sampler.sample(images.to(self.device), None if boxes is None else boxes.to(self.device),
+                                     self.num_steps, generator=generator, draws=k)
         paths = x.cpu().numpy().astype(np.float64)
         if k == 1:
             return paths
         paths = paths.reshape(-1, k, *paths.shape[1:])
         if self.critic is None:
             return np.stack([medoid(p) for p in paths])
-        occ = self.critic.occupancy(images[::k])
+        occ = self.critic.occupancy(images)
         targets: list[np.ndarray | None] = [None] * len(paths)
         if self.sight_select and boxes is not None:
             cam = PinholeCamera(self.model.config.image_width, self.model.config.image_height)
-            targets = [cam.box_to_ground_point(b) for b in boxes[::k].cpu().numpy().astype(np.float64)]
+            targets = [cam.box_to_ground_point(b) for b in boxes.cpu().numpy().astype(np.float64)]
         return np.stack([self.critic.refine(o, medoid(p[self.critic.select(o, p, t)]))
                          for p, o, t in zip(paths, occ, targets)])
 

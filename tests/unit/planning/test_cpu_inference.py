@@ -1,0 +1,96 @@
+"""The planner's CPU inference copy computes what the torch modules compute."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from algorithms.planning import cpu_inference
+from algorithms.planning.cpu_inference import (FrozenUnet, GemmConv1d, GemmConvTranspose1d, fast_cpu_copy,
+                                               with_gemm_convs)
+from algorithms.planning.model import PlannerModelConfig, TrajectoryDiffusion
+from algorithms.planning.planner import DiffusionPlanner
+
+WEIGHTS = Path(__file__).resolve().parents[3] / "algorithms" / "planning" / "weights"
+TINY = PlannerModelConfig(down_dims=(16, 32, 64), image_channels=(8, 8, 16, 16), step_embed_dim=16, image_embed_dim=32,
+                          box_embed_dim=16, num_inference_steps=4)
+
+
+@pytest.mark.parametrize("c_in, c_out, k, stride, pad, bias, length", [
+    (2, 16, 3, 1, 1, True, 8), (16, 16, 3, 2, 1, True, 8), (16, 2, 1, 1, 0, True, 8), (8, 4, 5, 1, 2, False, 7),
+    (8, 4, 3, 3, 0, True, 11), (4, 4, 1, 2, 0, True, 6)])
+def test_gemm_conv1d_matches_conv1d(c_in, c_out, k, stride, pad, bias, length):
+    torch.manual_seed(0)
+    conv = nn.Conv1d(c_in, c_out, k, stride, pad, bias=bias)
+    x = torch.randn(3, c_in, length)
+    with torch.inference_mode():
+        torch.testing.assert_close(GemmConv1d(conv)(x), conv(x), rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("c_in, c_out, k, stride, pad, bias, length", [
+    (16, 16, 4, 2, 1, True, 2), (16, 8, 4, 2, 1, False, 4), (8, 8, 3, 1, 1, True, 5), (4, 6, 2, 2, 0, True, 3),
+    (4, 4, 5, 3, 2, True, 4)])
+def test_gemm_conv_transpose1d_matches_conv_transpose1d(c_in, c_out, k, stride, pad, bias, length):
+    torch.manual_seed(1)
+    conv = nn.ConvTranspose1d(c_in, c_out, k, stride, pad, bias=bias)
+    x = torch.randn(2, c_in, length)
+    with torch.inference_mode():
+        torch.testing.assert_close(GemmConvTranspose1d(conv)(x), conv(x), rtol=1e-5, atol=1e-5)
+
+
+def test_unsupported_convolutions_are_refused_by_name_and_left_alone_by_the_swap():
+    grouped = nn.Conv1d(4, 4, 3, padding=1, groups=2)
+    with pytest.raises(ValueError, match="groups=1"):
+        GemmConv1d(grouped)
+    with pytest.raises(ValueError, match="output_padding=0"):
+        GemmConvTranspose1d(nn.ConvTranspose1d(4, 4, 3, 2, 1, output_padding=1))
+    net = nn.Sequential(grouped, nn.Conv1d(4, 4, 3, padding=1))
+    swapped = with_gemm_convs(net)
+    assert swapped[0] is not grouped and isinstance(swapped[0], nn.Conv1d)  # a copy, not swapped
+    assert isinstance(swapped[1], GemmConv1d)
+    assert isinstance(net[1], nn.Conv1d)  # the original is untouched
+
+
+def test_fast_copy_predicts_the_same_noise_and_traces_once_per_shape():
+    torch.manual_seed(2)
+    model = TrajectoryDiffusion(TINY).eval()
+    fast = fast_cpu_copy(model)
+    assert isinstance(fast.unet, FrozenUnet) and not isinstance(model.unet, FrozenUnet)
+    with torch.inference_mode():
+        for batch in (5, 5, 3):
+            x, cond = torch.randn(batch, TINY.horizon, 2), torch.randn(batch, TINY.image_embed_dim + TINY.box_embed_dim)
+            t = torch.full((batch,), 7)
+            torch.testing.assert_close(fast(x, t, cond), model(x, t, cond), rtol=1e-4, atol=1e-5)
+    assert len(fast.unet._frozen) == 2 and not fast.unet._failed
+
+
+def test_a_failed_trace_is_logged_once_and_the_eager_unet_runs(monkeypatch, caplog):
+    def refuse(*args, **kwargs):
+        raise RuntimeError("no TorchScript here")
+
+    monkeypatch.setattr(torch.jit, "trace", refuse)
+    torch.manual_seed(3)
+    model = TrajectoryDiffusion(TINY).eval()
+    fast = fast_cpu_copy(model)
+    x, cond, t = torch.randn(2, TINY.horizon, 2), torch.randn(2, 48), torch.full((2,), 3)
+    with torch.inference_mode(), caplog.at_level("WARNING", logger=cpu_inference.__name__):
+        out = [fast(x, t, cond) for _ in range(3)]
+        ref = model(x, t, cond)
+    for o in out:
+        torch.testing.assert_close(o, ref, rtol=1e-5, atol=1e-6)
+    assert fast.unet._failed and sum("no TorchScript here" in r.getMessage() for r in caplog.records) == 1
+
+
+@pytest.mark.parametrize("checkpoint", ["planner.pt", "planner-nobox.pt"])
+def test_shipped_planners_plan_the_same_paths_with_the_fast_copy(checkpoint):
+    rng = np.random.default_rng(4)
+    kwargs = dict(samples=5, critic=WEIGHTS / "freespace.pt")
+    fast = DiffusionPlanner.load(WEIGHTS / checkpoint, **kwargs)
+    plain = DiffusionPlanner.load(WEIGHTS / checkpoint, fast_cpu=False, **kwargs)
+    assert fast.fast_cpu and not plain.fast_cpu
+    for seed in range(3):
+        img = rng.integers(0, 255, (120, 160, 3), dtype=np.uint8)
+        box = np.array([0.4 + 0.1 * seed, 0.55, 0.08, 0.3])
+        np.testing.assert_allclose(fast.plan(img, box, seed=seed).waypoints, plain.plan(img, box, seed=seed).waypoints,
+                                   atol=1e-4)
