@@ -141,7 +141,7 @@ def _args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--replan-every", type=int, default=10)
     p.add_argument("--max-plans", type=int, default=5)
     p.add_argument("--threads", type=int, default=1, help="torch threads for inference")
-    p.add_argument("--samples", type=int, default=5, help="draws per plan, medoid kept (~35 ms for 5)")
+    p.add_argument("--samples", type=int, default=5, help="draws per plan, medoid kept (5 with the critic: ~80 ms on the 2-core CI machine)")
     p.add_argument("--critic", default="", help="free-space critic checkpoint ('' = shipped; 'none' = off)")
     p.add_argument("--direct", action="store_true",
                    help="a plan tick whose straight line to the target the critic predicts clear publishes "
