@@ -17,26 +17,21 @@ TINY = PlannerModelConfig(down_dims=(16, 32, 64), image_channels=(8, 8, 16, 16),
                           box_embed_dim=16, num_inference_steps=4)
 
 
-@pytest.mark.parametrize("c_in, c_out, k, stride, pad, bias, length", [
+CONV = [(nn.Conv1d, GemmConv1d, *a) for a in [
     (2, 16, 3, 1, 1, True, 8), (16, 16, 3, 2, 1, True, 8), (16, 2, 1, 1, 0, True, 8), (8, 4, 5, 1, 2, False, 7),
-    (8, 4, 3, 3, 0, True, 11), (4, 4, 1, 2, 0, True, 6)])
-def test_gemm_conv1d_matches_conv1d(c_in, c_out, k, stride, pad, bias, length):
+    (8, 4, 3, 3, 0, True, 11), (4, 4, 1, 2, 0, True, 6)]]
+CONV_TRANSPOSE = [(nn.ConvTranspose1d, GemmConvTranspose1d, *a) for a in [
+    (16, 16, 4, 2, 1, True, 2), (16, 8, 4, 2, 1, False, 4), (8, 8, 3, 1, 1, True, 5), (4, 6, 2, 2, 0, True, 3),
+    (4, 4, 5, 3, 2, True, 4)]]
+
+
+@pytest.mark.parametrize("torch_cls, gemm_cls, c_in, c_out, k, stride, pad, bias, length", CONV + CONV_TRANSPOSE)
+def test_gemm_convolutions_match_torch(torch_cls, gemm_cls, c_in, c_out, k, stride, pad, bias, length):
     torch.manual_seed(0)
-    conv = nn.Conv1d(c_in, c_out, k, stride, pad, bias=bias)
+    conv = torch_cls(c_in, c_out, k, stride, pad, bias=bias)
     x = torch.randn(3, c_in, length)
     with torch.inference_mode():
-        torch.testing.assert_close(GemmConv1d(conv)(x), conv(x), rtol=1e-5, atol=1e-5)
-
-
-@pytest.mark.parametrize("c_in, c_out, k, stride, pad, bias, length", [
-    (16, 16, 4, 2, 1, True, 2), (16, 8, 4, 2, 1, False, 4), (8, 8, 3, 1, 1, True, 5), (4, 6, 2, 2, 0, True, 3),
-    (4, 4, 5, 3, 2, True, 4)])
-def test_gemm_conv_transpose1d_matches_conv_transpose1d(c_in, c_out, k, stride, pad, bias, length):
-    torch.manual_seed(1)
-    conv = nn.ConvTranspose1d(c_in, c_out, k, stride, pad, bias=bias)
-    x = torch.randn(2, c_in, length)
-    with torch.inference_mode():
-        torch.testing.assert_close(GemmConvTranspose1d(conv)(x), conv(x), rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(gemm_cls(conv)(x), conv(x), rtol=1e-5, atol=1e-5)
 
 
 def test_unsupported_convolutions_are_refused_by_name_and_left_alone_by_the_swap():
