@@ -2,7 +2,7 @@
 
 Both return a :class:`Path` of ``T_p`` body-frame waypoints (x forward, y left, metres) relative to
 the tracker's pose when the image was taken; the start point (0, 0) is implied, not included.
-``plan`` blocks for the duration of inference (diffusion, 5 draws + critic, 8 DDIM steps: ~70 ms on one
+``plan`` blocks for the duration of inference (diffusion, 5 draws + critic, 8 DDIM steps: ~80 ms on one
 core of the 2-core CI machine; ``oavat bench planner-latency``).
 """
 from __future__ import annotations
@@ -81,7 +81,7 @@ def _check_box(box_norm: np.ndarray | None) -> np.ndarray:
     return b
 
 
-def torch_device_is_cpu(device: str) -> bool:
+def _is_cpu(device: str) -> bool:
     return str(device).split(":")[0] == "cpu"
 
 
@@ -112,7 +112,7 @@ class DiffusionPlanner:
         """
         self.model = model.to(device).eval()
         from algorithms.planning.cpu_inference import fast_cpu_copy
-        self.fast_cpu = bool(fast_cpu) and torch_device_is_cpu(device)
+        self.fast_cpu = bool(fast_cpu) and _is_cpu(device)
         self._sampler = fast_cpu_copy(self.model) if self.fast_cpu else self.model
         self.device = device
         self.num_steps = int(num_steps or model.config.num_inference_steps)
