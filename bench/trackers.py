@@ -30,6 +30,9 @@
     oavat-true-box   diagnosis, not a tracker: the full pipeline whose planner is conditioned on
                      the ground-truth amodal box (when the target is in front of the camera),
                      what a perfect prediction would give the box condition
+    oavat-guided     the planner's draws guided off the critic's predicted obstacles while they
+                     are denoised (GuidanceConfig(0.15, 2)); oavat-nobox-guided the same for the
+                     no-box planner
 
 A configuration whose parts do not exist yet (e.g. no planner checkpoint) is refused with
 `Unavailable`, never approximated. Each tracker is a policy: `reset(world, obs, info)`, then
@@ -107,7 +110,8 @@ class _OAVAT:
     def __init__(self, augment: bool = True, ema: str = "ema", kalman: str = "confidence",
                  planner: Optional[str] = "full", critic: bool = True, true_box: bool = False,
                  plan_box_lead: Optional[float] = None, distractors: bool = True,
-                 measured_motion: bool = True, scan_pursuit: bool = True, direct_when_clear: bool = False) -> None:
+                 measured_motion: bool = True, scan_pursuit: bool = True, direct_when_clear: bool = False,
+                 guidance: Any = None) -> None:
         self.measured_motion = measured_motion   # dead reckoning from info["flown"], not the commands
         self.augment, self.ema, self.kalman, self.planner_variant = augment, ema, kalman, planner
         self.distractors = distractors   # the distractor memory (algorithms/perception/distractors.py)
@@ -119,7 +123,8 @@ class _OAVAT:
             crit = planner_checkpoint("freespace") if critic else None
             from algorithms.planning.recovery import RecoveryController
             self._planner_factory = lambda dt: RecoveryController.from_checkpoint(
-                ckpt, dt=dt, critic=crit, scan_pursuit=scan_pursuit, direct_when_clear=direct_when_clear)
+                ckpt, dt=dt, critic=crit, scan_pursuit=scan_pursuit, direct_when_clear=direct_when_clear,
+                guidance=guidance)
 
     def reset(self, world, obs, info) -> None:
         from algorithms.perception.descriptor import HSVStripeDescriptor
@@ -158,6 +163,11 @@ class _OAVAT:
         flown = np.asarray(info["flown"], dtype=np.float64) if self.measured_motion else None
         self.last = self.pipe.step(obs.rgb, obs.stamp, aux=obs.labels, executed_action=flown)   # for --trace
         return self.last.action
+
+
+def _guidance():
+    from algorithms.planning.planner import GuidanceConfig
+    return GuidanceConfig(step_m2=0.15, iterations=2)
 
 
 class _TrueBoxHook:
@@ -205,6 +215,10 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
     "oavat-nobox-direct": ("the no-box planner with direct pursuit where the line is clear",
                            lambda: _OAVAT(planner="nobox", direct_when_clear=True)),
     "oavat-true-box": ("diagnosis: planner conditioned on the ground-truth box", lambda: _OAVAT(true_box=True)),
+    "oavat-guided": ("planner draws guided off the critic's predicted obstacles while sampling",
+                     lambda: _OAVAT(guidance=_guidance())),
+    "oavat-nobox-guided": ("the no-box planner, guided the same way",
+                           lambda: _OAVAT(planner="nobox", guidance=_guidance())),
 }
 
 

@@ -220,21 +220,31 @@ class FreeSpaceCritic:
         w0 = np.asarray(path, dtype=np.float64)
         if rc.iterations == 0:
             return w0.copy()
-        f = np.asarray(occupancy, dtype=np.float64)
-        if rc.blur_cells > 0:
-            import cv2
-            f = cv2.GaussianBlur(f, (0, 0), rc.blur_cells)
-        field = np.stack(np.gradient(f, self.config.cell_m), axis=-1)  # (rows, cols, 2) per metre along x, y
+        field = self.gradient_field(occupancy)
         w = w0.copy()
-        n = len(w)
-        zero = np.zeros((1, 2))
         for _ in range(rc.iterations):
-            mids = 0.5 * (np.vstack([zero, w[:-1]]) + w)
-            both = _sample_field(field, np.vstack([w, mids]), self.config)  # waypoints, then midpoints
-            g, gm = both[:n], both[n:]
-            g += 0.5 * gm + 0.5 * np.vstack([gm[1:], zero])  # a midpoint moves both its ends
-            w = w - rc.step_m2 * g - rc.anchor * (w - w0)
+            w = w - rc.step_m2 * self.path_gradient(field, w[None])[0] - rc.anchor * (w - w0)
         return w
+
+    def gradient_field(self, occupancy: np.ndarray) -> np.ndarray:
+        """(rows, cols) occupancy -> (rows, cols, 2) gradient (per metre along body x, y) of the
+        occupancy blurred by ``refine_config.blur_cells``."""
+        f = np.asarray(occupancy, dtype=np.float64)
+        if self.refine_config.blur_cells > 0:
+            import cv2
+            f = cv2.GaussianBlur(f, (0, 0), self.refine_config.blur_cells)
+        return np.stack(np.gradient(f, self.config.cell_m), axis=-1)
+
+    def path_gradient(self, field: np.ndarray, paths: np.ndarray) -> np.ndarray:
+        """Occupancy gradient on (N, T, 2) waypoints (start (0, 0) implied) -> (N, T, 2): each
+        waypoint's own, plus half of each adjacent segment midpoint's (a midpoint moves both its
+        ends)."""
+        n, t = paths.shape[:2]
+        zero = np.zeros((n, 1, 2))
+        mids = 0.5 * (np.concatenate([zero, paths[:, :-1]], axis=1) + paths)
+        both = _sample_field(field, np.concatenate([paths, mids], axis=1).reshape(-1, 2), self.config).reshape(n, 2 * t, 2)
+        g, gm = both[:, :t], both[:, t:]
+        return g + (0.5 * gm + 0.5 * np.concatenate([gm[:, 1:], zero], axis=1))
 
 
 def _sample_field(field: np.ndarray, pts: np.ndarray, config: FreeSpaceConfig) -> np.ndarray:

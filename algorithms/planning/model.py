@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -253,7 +253,8 @@ class TrajectoryDiffusion(nn.Module):
     # -- inference
     @torch.no_grad()
     def sample(self, images: torch.Tensor, boxes: torch.Tensor | None, num_steps: int | None = None,
-               generator: torch.Generator | None = None, draws: int = 1) -> torch.Tensor:
+               generator: torch.Generator | None = None, draws: int = 1,
+               guide: Callable[[torch.Tensor], torch.Tensor] | None = None) -> torch.Tensor:
         """DDIM sampling (eta = 0): -> (B * draws, T, 2) body-frame metres, each input's ``draws``
         paths consecutive. Blocking, CPU/GPU bound.
 
@@ -261,6 +262,12 @@ class TrajectoryDiffusion(nn.Module):
         repeating the input, without encoding one image ``draws`` times). The initial noise is
         drawn on the CPU from ``generator`` (a CPU generator), so a seed gives the same path on
         every device. Not thread-safe (the scheduler holds the timesteps).
+
+        ``guide`` (reconstruction guidance): called at every step with the predicted clean paths
+        (B * draws, T, 2) in metres, returns them moved (e.g. off predicted obstacles); the step
+        then denoises towards the moved paths with the model's noise direction unchanged, so the
+        later steps re-fit the whole path around the move. The last step's output is the moved
+        prediction itself.
         """
         if draws < 1:
             raise ValueError(f"draws must be >= 1, got {draws}")
@@ -271,9 +278,17 @@ class TrajectoryDiffusion(nn.Module):
         x = torch.randn((cond.shape[0], self.config.horizon, 2), generator=generator).to(cond.device)
         sched = self.infer_scheduler
         sched.set_timesteps(steps, device=cond.device)
+        stride = self.config.num_train_timesteps // sched.num_inference_steps
         for t in sched.timesteps:
             eps = self(x, t.expand(x.shape[0]), cond)
-            x = sched.step(eps, t, x, eta=0.0).prev_sample
+            out = sched.step(eps, t, x, eta=0.0)
+            x = out.prev_sample
+            if guide is not None:
+                prev = int(t) - stride
+                abar_prev = sched.alphas_cumprod[prev] if prev >= 0 else sched.final_alpha_cumprod
+                x0 = out.pred_original_sample
+                moved = guide(x0 * self.config.traj_scale_m) / self.config.traj_scale_m
+                x = x + float(abar_prev) ** 0.5 * (moved.to(x.dtype) - x0)
         return x * self.config.traj_scale_m
 
 

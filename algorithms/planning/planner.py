@@ -85,6 +85,21 @@ def _is_cpu(device: str) -> bool:
     return str(device).split(":")[0] == "cpu"
 
 
+@dataclass(frozen=True)
+class GuidanceConfig:
+    """Critic guidance while sampling (``DiffusionPlanner(guidance=...)``): at every DDIM step
+    the predicted clean paths take ``iterations`` steps of ``step_m2`` (m per unit of occupancy
+    gradient, 1/m) down the critic's blurred predicted occupancy before the next step denoises
+    towards them (``TrajectoryDiffusion.sample(guide=...)``)."""
+
+    step_m2: float = 0.05
+    iterations: int = 1
+
+    def __post_init__(self) -> None:
+        if not (self.step_m2 > 0 and self.iterations >= 1):
+            raise ValueError(f"bad GuidanceConfig: {self}")
+
+
 class DiffusionPlanner:
     """OA-VAT occlusion-aware planner: DDIM sampling of a trajectory given image (+ box).
 
@@ -94,7 +109,7 @@ class DiffusionPlanner:
 
     def __init__(self, model: TrajectoryDiffusion, num_steps: int | None = None, device: str = "cpu",
                  samples: int = 1, critic: "FreeSpaceCritic | None" = None, sight_select: bool = True,
-                 fast_cpu: bool = True) -> None:
+                 fast_cpu: bool = True, guidance: GuidanceConfig | None = None) -> None:
         """Wrap a model; ``num_steps`` DDIM steps per plan (default: the model config's).
 
         ``samples`` > 1 draws that many paths per plan (one batch) and returns their medoid, the
@@ -108,7 +123,9 @@ class DiffusionPlanner:
         with a copy of the model whose U-Net runs its 1-D convolutions as GEMMs, as a frozen
         TorchScript graph (``algorithms.planning.cpu_inference``; the same paths to float
         rounding, ~2.5x faster per DDIM step on this CPU); ``self.model`` stays the model given
-        (a change to its weights later is not seen by the copy).
+        (a change to its weights later is not seen by the copy). ``guidance`` (with a critic):
+        every draw is pushed off the critic's predicted obstacles while it is denoised
+        (``GuidanceConfig``), before the selection; None: no guidance.
         """
         self.model = model.to(device).eval()
         from algorithms.planning.cpu_inference import fast_cpu_copy
@@ -123,12 +140,16 @@ class DiffusionPlanner:
         self.samples = int(samples)
         self.critic = critic
         self.sight_select = bool(sight_select)
+        if guidance is not None and critic is None:
+            raise ValueError("guidance needs a critic")
+        self.guidance = guidance
         self._rng = np.random.default_rng()
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], num_steps: int | None = None, device: str = "cpu",
              samples: int = 1, critic: "str | os.PathLike[str] | FreeSpaceCritic | None" = None,
-             sight_select: bool = True, fast_cpu: bool = True) -> "DiffusionPlanner":
+             sight_select: bool = True, fast_cpu: bool = True,
+             guidance: GuidanceConfig | None = None) -> "DiffusionPlanner":
         """Load a checkpoint written by ``algorithms.planning.checkpoint.save_checkpoint``;
         ``critic``: a free-space critic or the path of its checkpoint (None: plain medoid).
 
@@ -141,7 +162,7 @@ class DiffusionPlanner:
             from algorithms.planning.freespace import FreeSpaceCritic
             critic = FreeSpaceCritic.load(critic, device=device)
         return cls(model, num_steps=num_steps, device=device, samples=samples, critic=critic,
-                   sight_select=sight_select, fast_cpu=fast_cpu)
+                   sight_select=sight_select, fast_cpu=fast_cpu, guidance=guidance)
 
     def warm_up(self) -> None:
         """Plan once on a blank image, so that the first real plan does not pay for the fast
@@ -196,22 +217,41 @@ class DiffusionPlanner:
         import torch
 
         k = self.samples
+        occ = None if self.critic is None or (k == 1 and self.guidance is None) else self.critic.occupancy(images)
+        guide = None if self.guidance is None else self._guide(occ, k)
         with torch.inference_mode():
             x = self._sampler.sample(images.to(self.device), None if boxes is None else boxes.to(self.device),
-                                     self.num_steps, generator=generator, draws=k)
+                                     self.num_steps, generator=generator, draws=k, guide=guide)
         paths = x.cpu().numpy().astype(np.float64)
         if k == 1:
             return paths
         paths = paths.reshape(-1, k, *paths.shape[1:])
-        if self.critic is None:
+        if occ is None:
             return np.stack([medoid(p) for p in paths])
-        occ = self.critic.occupancy(images)
         targets: list[np.ndarray | None] = [None] * len(paths)
         if self.sight_select and boxes is not None:
             cam = PinholeCamera(self.model.config.image_width, self.model.config.image_height)
             targets = [cam.box_to_ground_point(b) for b in boxes.cpu().numpy().astype(np.float64)]
         return np.stack([self.critic.refine(o, medoid(p[self.critic.select(o, p, t)]))
                          for p, o, t in zip(paths, occ, targets)])
+
+
+    def _guide(self, occupancy: np.ndarray, draws: int):
+        """The ``guide`` of ``TrajectoryDiffusion.sample`` for a batch whose image b has the
+        predicted occupancy ``occupancy[b]`` and ``draws`` consecutive paths."""
+        import torch
+
+        g, critic = self.guidance, self.critic
+        fields = [critic.gradient_field(o) for o in occupancy]
+
+        def guide(x0_m: "torch.Tensor") -> "torch.Tensor":
+            w = x0_m.detach().cpu().numpy().astype(np.float64).reshape(len(fields), draws, *x0_m.shape[1:])
+            for b, f in enumerate(fields):
+                for _ in range(g.iterations):
+                    w[b] -= g.step_m2 * critic.path_gradient(f, w[b])
+            return torch.from_numpy(w.reshape(x0_m.shape)).to(x0_m.device, x0_m.dtype)
+
+        return guide
 
 
 def medoid(paths: np.ndarray) -> np.ndarray:

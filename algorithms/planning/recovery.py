@@ -22,7 +22,7 @@ import numpy as np
 
 from algorithms.planning.camera import PinholeCamera
 from algorithms.planning.follower import FollowerConfig, PathFollower, integrate_pose
-from algorithms.planning.planner import Planner
+from algorithms.planning.planner import GuidanceConfig, Planner
 from algorithms.types import validate_action
 
 
@@ -99,11 +99,14 @@ class RecoveryController:
 
     @classmethod
     def from_checkpoint(cls, path: str | FsPath, dt: float = 0.1, num_steps: Optional[int] = None,
-                        samples: int = 5, critic: str | FsPath | None = None, **kw) -> "RecoveryController":
+                        samples: int = 5, critic: str | FsPath | None = None,
+                        guidance: GuidanceConfig | None = None, **kw) -> "RecoveryController":
         """The shipped planner as the service runs it: medoid of `samples` draws per plan (of
-        those the free-space `critic` checkpoint predicts clear, when given)."""
+        those the free-space `critic` checkpoint predicts clear, when given; `guidance`: the
+        draws guided off the critic's predicted obstacles while sampling)."""
         from algorithms.planning.planner import DiffusionPlanner
-        return cls(DiffusionPlanner.load(path, num_steps=num_steps, samples=samples, critic=critic), dt=dt, **kw)
+        return cls(DiffusionPlanner.load(path, num_steps=num_steps, samples=samples, critic=critic, guidance=guidance),
+                   dt=dt, **kw)
 
     def reset(self) -> None:
         """The PLAN phase ended (re-acquired or gave up): the next loss plans afresh."""

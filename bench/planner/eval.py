@@ -23,6 +23,7 @@ CLI: ``python -m bench.planner.eval --data DIR --full CKPT --nobox CKPT [--plots
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -34,7 +35,7 @@ import numpy as np
 
 from algorithms.planning.camera import PinholeCamera
 from algorithms.planning.geometry import body_to_world
-from algorithms.planning.planner import DiffusionPlanner, StraightLineConfig, StraightLinePlanner
+from algorithms.planning.planner import DiffusionPlanner, GuidanceConfig, StraightLineConfig, StraightLinePlanner
 from bench.planner.dataset import load_arrays, read_manifest
 from bench.planner.expert import ExpertConfig, segments_free
 from bench.planner.scene import SceneConfig, layout_from_arrays, render_layout
@@ -129,11 +130,12 @@ def measure_latency(planner: DiffusionPlanner, image: np.ndarray, box: np.ndarra
 def evaluate(data: str, full_ckpt: str | None, nobox_ckpt: str | None, split: str = "test", limit: int | None = None,
              ddim_steps: int | None = None, seed: int = 0, threads: int = 1, plots: str | None = None,
              n_plots: int = 8, render: bool = False, samples: int = 1, critic: str | None = None,
-             sight_select: bool = True) -> dict[str, Any]:
+             sight_select: bool = True, guidance: "GuidanceConfig | None" = None) -> dict[str, Any]:
     """Run the evaluation; returns the result dict (see module doc). ``critic``: free-space critic
     checkpoint used by both diffusion variants (needs ``samples`` > 1); ``sight_select``: the full
     model prefers the draws whose end the critic predicts to see the box's target
-    (``DiffusionPlanner(sight_select=...)``)."""
+    (``DiffusionPlanner(sight_select=...)``); ``guidance``: both diffusion variants are guided off the
+    critic's predicted obstacles while sampling (``DiffusionPlanner(guidance=...)``; needs ``critic``)."""
     import torch
 
     torch.set_num_threads(threads)
@@ -157,7 +159,7 @@ def evaluate(data: str, full_ckpt: str | None, nobox_ckpt: str | None, split: st
     for name, ck in (("full", full_ckpt), ("nobox", nobox_ckpt)):
         if ck:
             pl = DiffusionPlanner.load(ck, num_steps=ddim_steps, samples=samples, critic=critic,
-                                       sight_select=sight_select)
+                                       sight_select=sight_select, guidance=guidance)
             preds[name] = diffusion_paths(pl, arr["image"], arr["box"], seed)
             if name == "full":
                 latency = measure_latency(pl, arr["image"][0], arr["box"][0])
@@ -186,6 +188,7 @@ def evaluate(data: str, full_ckpt: str | None, nobox_ckpt: str | None, split: st
     result["latency_ms"] = None if latency is None else latency[0]
     result["info"] = {"n_samples": n, "split": split, "ddim_steps": ddim_steps, "threads": threads,
                       "samples": samples, "critic": critic, "sight_select": sight_select,
+                      "guidance": None if guidance is None else dataclasses.asdict(guidance),
                       "latency_p95_ms": None if latency is None else latency[1],
                       "drone_radius_m": expert_cfg.drone_radius_m}
     if plots:
@@ -199,6 +202,15 @@ def evaluate(data: str, full_ckpt: str | None, nobox_ckpt: str | None, split: st
                            "title": f"#{int(arr['index'][i])} {man['structures'][int(arr['structure'][i])]}"})
         save_path_figure(FsPath(plots) / "paths.png", panels)
     return result
+
+
+def parse_guidance(text: str) -> GuidanceConfig:
+    """'0.05' or '0.05x2' -> GuidanceConfig(step_m2=0.05, iterations=2) (``--guidance``)."""
+    step, _, iters = text.partition("x")
+    try:
+        return GuidanceConfig(step_m2=float(step), iterations=int(iters) if iters else 1)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"--guidance must be STEP or STEPxITERATIONS (e.g. 0.05x1), got {text!r}: {e}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -220,6 +232,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-sight-select", dest="sight_select", action="store_false",
                     help="with --critic: the full model keeps the medoid of all cleared draws, not only of those "
                          "whose end the critic predicts to see the box's target")
+    ap.add_argument("--guidance", default=None, type=parse_guidance, metavar="STEP[xITERATIONS]",
+                    help="with --critic: guide both diffusion variants off the critic's predicted obstacles while "
+                         "sampling, STEP m per unit of occupancy gradient per DDIM step, ITERATIONS times (e.g. 0.05x1)")
     ap.add_argument("--json", action="store_true", help="print one JSON object on the last line")
     return ap
 
@@ -228,7 +243,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     res = evaluate(args.data, args.full, args.nobox, args.split, args.limit, args.ddim_steps, args.seed, args.threads,
                    args.plots, render=args.render, samples=args.samples, critic=args.critic,
-                   sight_select=args.sight_select)
+                   sight_select=args.sight_select, guidance=args.guidance)
     for name in ("full", "nobox", "straight", "expert"):
         r = res[name]
         if r is None:

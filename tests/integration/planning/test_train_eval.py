@@ -2,6 +2,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from algorithms.planning.model import PlannerModelConfig
 from algorithms.planning.planner import DiffusionPlanner
@@ -59,3 +60,17 @@ def test_resume_and_eval_json(small_dataset, tmp_path, capsys):
     assert res["expert"]["visible_at_end_render"] >= 0.75  # grid line of sight mostly agrees with the renderer
     assert res["latency_ms"] > 0
     assert (tmp_path / "plots" / "paths.png").stat().st_size > 1000
+
+    # both diffusion variants guided off the shipped critic's predicted obstacles while sampling
+    from bench.trackers import planner_checkpoint
+    rc = planner_eval.main(["--data", str(root), "--full", str(tmp_path / "full" / "best.pt"),
+                            "--nobox", str(tmp_path / "nobox" / "best.pt"), "--split", "train", "--limit", "6",
+                            "--samples", "3", "--critic", str(planner_checkpoint("freespace")),
+                            "--guidance", "0.15x2", "--json"])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["info"]["guidance"] == {"step_m2": 0.15, "iterations": 2}
+    assert all(np.isfinite(res[name]["ade"]) for name in ("full", "nobox"))
+    with pytest.raises(SystemExit):
+        planner_eval.main(["--data", str(root), "--guidance", "0.15xtwo"])
+    assert "--guidance must be STEP or STEPxITERATIONS" in capsys.readouterr().err

@@ -60,3 +60,13 @@ def test_every_plan_tick_plans_by_default_and_direct_pursuit_is_a_named_configur
         pol = make_tracker(name)
         assert pol.planner_variant == variant and pol._planner_factory(0.1).direct_when_clear is True
     assert make_tracker("oavat-fixed-pursuit")._planner_factory(0.1).scan_pursuit is False
+
+
+def test_guidance_is_off_by_default_and_a_named_configuration():
+    from algorithms.planning.planner import GuidanceConfig
+    for name in ("oavat", "oavat-nobox"):
+        assert make_tracker(name)._planner_factory(0.1).planner.guidance is None
+    for name, variant in (("oavat-guided", "full"), ("oavat-nobox-guided", "nobox")):
+        pol = make_tracker(name)
+        assert pol.planner_variant == variant
+        assert pol._planner_factory(0.1).planner.guidance == GuidanceConfig(step_m2=0.15, iterations=2)

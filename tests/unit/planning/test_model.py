@@ -81,3 +81,21 @@ def test_config_dict_round_trip():
     assert PlannerModelConfig.from_dict(c.to_dict()) == c
     with pytest.raises(ValueError, match="unknown"):
         PlannerModelConfig.from_dict({**c.to_dict(), "bogus": 1})
+
+
+def test_guided_sampling_denoises_towards_the_moved_prediction():
+    m = TrajectoryDiffusion(PlannerModelConfig(**TINY)).eval()
+    img, box = _inputs(2)
+    plain = m.sample(img, box, 4, torch.Generator().manual_seed(5), draws=2)
+    same = m.sample(img, box, 4, torch.Generator().manual_seed(5), draws=2, guide=lambda x0: x0.clone())
+    assert torch.equal(plain, same)                      # a guide that moves nothing changes nothing
+    seen = []
+
+    def shift_left(x0_m):
+        seen.append(x0_m.clone())
+        return x0_m + torch.tensor([0.0, 0.3])
+
+    moved = m.sample(img, box, 4, torch.Generator().manual_seed(5), draws=2, guide=shift_left)
+    assert len(seen) == 4 and seen[0].shape == (4, 8, 2)  # once per DDIM step, on every draw, in metres
+    assert torch.allclose(moved, seen[-1] + torch.tensor([0.0, 0.3]), atol=1e-5)  # the last step returns the move
+    assert moved[..., 1].mean() > plain[..., 1].mean() + 0.3

@@ -71,3 +71,37 @@ def test_sight_selection_aims_at_the_box_of_a_box_model_only(use_box, sight_sele
         np.testing.assert_allclose(critic.targets[0], PinholeCamera().box_to_ground_point(box), rtol=1e-5)
     else:
         assert critic.targets[0] is None
+
+
+class _RampCritic:
+    """A real critic whose predicted occupancy is a fixed ramp rising to the left (+y)."""
+
+    def __init__(self):
+        from algorithms.planning.freespace import FreeSpaceCritic, FreeSpaceNet
+        self.inner = FreeSpaceCritic(FreeSpaceNet())
+        c = self.inner.config
+        self.ramp = np.clip((c.cell_centres()[..., 1] - c.y_min) / (c.y_max - c.y_min), 0, 1).astype(np.float32)
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def occupancy(self, images):
+        return np.repeat(self.ramp[None], len(images), axis=0)
+
+
+def test_guidance_pushes_every_draw_down_the_critic_occupancy_before_the_selection():
+    from algorithms.planning.planner import GuidanceConfig
+    torch.manual_seed(0)
+    model = TrajectoryDiffusion(TINY).eval()
+    img = np.random.default_rng(0).integers(0, 255, (120, 160, 3), dtype=np.uint8)
+    box = np.array([0.6, 0.5, 0.1, 0.3])
+    critic = _RampCritic()
+    plain = DiffusionPlanner(model, samples=3, critic=critic).plan(img, box, seed=2).waypoints
+    guided = DiffusionPlanner(model, samples=3, critic=critic, guidance=GuidanceConfig(step_m2=0.2, iterations=2))
+    a, b = guided.plan(img, box, seed=2).waypoints, guided.plan(img, box, seed=2).waypoints
+    np.testing.assert_array_equal(a, b)                                   # still seeded
+    assert a[:, 1].mean() < plain[:, 1].mean() - 0.1                      # moved to the free (right) side
+    with pytest.raises(ValueError, match="critic"):
+        DiffusionPlanner(model, samples=3, guidance=GuidanceConfig())
+    with pytest.raises(ValueError):
+        GuidanceConfig(step_m2=0.0)
