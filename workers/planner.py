@@ -22,7 +22,7 @@ from typing import Any, Optional
 
 import numpy as np
 
-from algorithms.planning.planner import DiffusionPlanner, StraightLinePlanner
+from algorithms.planning.planner import DiffusionPlanner, GuidanceConfig, StraightLinePlanner
 from algorithms.planning.recovery import PlanSchedule, direct_line_clear, target_ground_point
 from algorithms.types import normalize_box
 from protocol import FrameDecoder, Keys, MessageDecoder, PlannedPath, TrackState
@@ -36,9 +36,11 @@ DEFAULT_CRITIC = WEIGHTS / "freespace.pt"
 
 
 def load_planner(checkpoint: str, steps: Optional[int] = None, threads: Optional[int] = 1, samples: int = 5,
-                 critic: str = ""):
+                 critic: str = "", guidance: str = ""):
     """The diffusion planner from `checkpoint` ("" = the shipped one); "straight" = baseline.
     `critic`: free-space critic checkpoint ("" = the shipped one, "none" = plain medoid).
+    `guidance`: "" (off, the default) or STEP[xITERATIONS], the draws guided off the critic's
+    predicted obstacles while sampling (`GuidanceConfig.parse`; needs the critic).
 
     `threads`: torch intra-op threads. One is the default: on a loaded 2-core machine two threads
     made a 20 ms plan take up to ~0.4 s (p95), long enough to look like a stalled worker."""
@@ -49,7 +51,8 @@ def load_planner(checkpoint: str, steps: Optional[int] = None, threads: Optional
         torch.set_num_threads(threads)
     path = FsPath(checkpoint) if checkpoint else DEFAULT_CHECKPOINT
     crit = None if critic == "none" or samples < 2 else (FsPath(critic) if critic else DEFAULT_CRITIC)
-    planner = DiffusionPlanner.load(path, num_steps=steps, samples=samples, critic=crit)
+    planner = DiffusionPlanner.load(path, num_steps=steps, samples=samples, critic=crit,
+                                    guidance=GuidanceConfig.parse(guidance) if guidance else None)
     planner.warm_up()  # the first plan in a loss should not pay for set-up
     return planner
 
@@ -147,10 +150,15 @@ def _args(p: argparse.ArgumentParser) -> None:
                    help="a plan tick whose straight line to the target the critic predicts clear publishes "
                         "status 'direct' (the service pursues the predicted box) instead of planning "
                         "(default: every plan tick plans; before session 16 --direct was the default)")
+    p.add_argument("--guidance", default="", metavar="STEP[xITERATIONS]",
+                   help="guide the draws off the critic's predicted obstacles while sampling, e.g. 0.15x2 "
+                        "(default: off; offline it halves the full model's collisions, closed loop it changed "
+                        "nothing: algorithms/README.md, twenty-second round)")
 
 
 def _make(args: argparse.Namespace) -> PlannerLogic:
-    planner = load_planner(args.checkpoint, args.ddim_steps, args.threads, args.samples, args.critic)
+    planner = load_planner(args.checkpoint, args.ddim_steps, args.threads, args.samples, args.critic,
+                           args.guidance)
     return PlannerLogic(planner, args.replan_every, args.max_plans,
                         direct_when_clear=args.direct).bind(Keys(args.vehicle))
 

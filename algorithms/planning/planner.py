@@ -99,6 +99,19 @@ class GuidanceConfig:
         if not (self.step_m2 > 0 and self.iterations >= 1):
             raise ValueError(f"bad GuidanceConfig: {self}")
 
+    @classmethod
+    def parse(cls, text: str) -> "GuidanceConfig":
+        """'0.15' or '0.15x2' (STEP[xITERATIONS], the CLIs' ``--guidance``) -> GuidanceConfig.
+
+        Raises:
+            ValueError: the text is not of that form, or the values are out of range.
+        """
+        step, _, iters = str(text).partition("x")
+        try:
+            return cls(step_m2=float(step), iterations=int(iters) if iters else 1)
+        except ValueError as e:
+            raise ValueError(f"guidance must be STEP or STEPxITERATIONS (e.g. 0.15x2), got {text!r}: {e}") from None
+
 
 class DiffusionPlanner:
     """OA-VAT occlusion-aware planner: DDIM sampling of a trajectory given image (+ box).

@@ -205,13 +205,11 @@ def evaluate(data: str, full_ckpt: str | None, nobox_ckpt: str | None, split: st
 
 
 def parse_guidance(text: str) -> GuidanceConfig:
-    """'0.05' or '0.05x2' -> GuidanceConfig(step_m2=0.05, iterations=2) (``--guidance``)."""
-    step, _, iters = text.partition("x")
+    """``--guidance``: '0.15' or '0.15x2' -> GuidanceConfig (``GuidanceConfig.parse``)."""
     try:
-        return GuidanceConfig(step_m2=float(step), iterations=int(iters) if iters else 1)
+        return GuidanceConfig.parse(text)
     except ValueError as e:
-        raise argparse.ArgumentTypeError(f"--guidance must be STEP or STEPxITERATIONS (e.g. 0.05x1), got {text!r}: {e}")
-
+        raise argparse.ArgumentTypeError(f"--{e}")
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="oavat planner eval", description="Evaluate planners on held-out samples.")

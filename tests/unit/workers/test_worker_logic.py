@@ -248,3 +248,22 @@ def test_the_detection_worker_remembers_a_look_alike_seen_beside_the_tracked_tar
         best[taught] = det.best
     assert len(d.stage.distractors) == 0
     assert best == {True: None, False: 0}
+
+
+def test_planner_worker_guidance_flag_loads_a_guided_planner_and_refuses_a_bad_one():
+    import argparse
+
+    import pytest
+
+    from algorithms.planning.planner import GuidanceConfig
+    from workers import planner as planner_worker
+    p = argparse.ArgumentParser()
+    planner_worker._args(p)
+    assert p.parse_args([]).guidance == ""                                   # off by default
+    guided = planner_worker.load_planner("", guidance=p.parse_args(["--guidance", "0.15x2"]).guidance)
+    assert guided.guidance == GuidanceConfig(step_m2=0.15, iterations=2) and guided.critic is not None
+    assert planner_worker.load_planner("").guidance is None
+    with pytest.raises(ValueError, match="STEPxITERATIONS"):
+        planner_worker.load_planner("", guidance="fast")
+    with pytest.raises(ValueError, match="needs a critic"):
+        planner_worker.load_planner("", critic="none", guidance="0.1")
