@@ -96,7 +96,7 @@ class GuidanceConfig:
     iterations: int = 1
 
     def __post_init__(self) -> None:
-        if not (self.step_m2 > 0 and self.iterations >= 1):
+        if not (0 < self.step_m2 < float("inf") and self.iterations >= 1):
             raise ValueError(f"bad GuidanceConfig: {self}")
 
     @classmethod

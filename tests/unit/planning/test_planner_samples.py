@@ -105,3 +105,5 @@ def test_guidance_pushes_every_draw_down_the_critic_occupancy_before_the_selecti
         DiffusionPlanner(model, samples=3, guidance=GuidanceConfig())
     with pytest.raises(ValueError):
         GuidanceConfig(step_m2=0.0)
+    with pytest.raises(ValueError):
+        GuidanceConfig(step_m2=float("inf"))
