@@ -45,9 +45,12 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-from typing import Any, Callable, Optional, Protocol
+from typing import TYPE_CHECKING, Any, Callable, Optional, Protocol
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from algorithms.planning.planner import GuidanceConfig
 
 REPO = Path(__file__).resolve().parents[1]
 PLANNER_WEIGHTS = REPO / "algorithms" / "planning" / "weights"
@@ -111,7 +114,7 @@ class _OAVAT:
                  planner: Optional[str] = "full", critic: bool = True, true_box: bool = False,
                  plan_box_lead: Optional[float] = None, distractors: bool = True,
                  measured_motion: bool = True, scan_pursuit: bool = True, direct_when_clear: bool = False,
-                 guidance: Any = None) -> None:
+                 guidance: Optional["GuidanceConfig"] = None) -> None:
         self.measured_motion = measured_motion   # dead reckoning from info["flown"], not the commands
         self.augment, self.ema, self.kalman, self.planner_variant = augment, ema, kalman, planner
         self.distractors = distractors   # the distractor memory (algorithms/perception/distractors.py)
