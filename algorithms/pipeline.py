@@ -129,7 +129,6 @@ class PipelineConfig:
     # the visible part where it belongs; used by PREDICT/PLAN re-detection and by the tracker's
     # appearance term, never by the prototype enhancement
     amodal_features: bool = True
-    amodal_cut_bottom: bool = True     # ... and one cut by the image's bottom edge, any wider than the aspect
     amodal_tolerance: float = 1.35
     amodal_aspect_init: float = 0.35   # w / h of a standing person, until one is measured
     amodal_aspect_rate: float = 0.1    # EMA rate of the aspect estimate per clean measurement
@@ -592,11 +591,7 @@ class OAVATPipeline:
         h_img = image.shape[0]
         for j, c in enumerate(det.candidates):
             b = c.box
-            # too wide for its height, or (amodal_cut_bottom) cut by the image's bottom edge and any
-            # wider than the aspect: a walker close by shows chest-down-cut boxes of w / h 0.4-0.45,
-            # inside the tolerance, whose own stripes put the shirt where the trousers belong
-            cut_bottom = self.config.amodal_cut_bottom and b[1] + b[3] / 2 >= h_img - 1.0
-            if c.mask is None or not b[2] > self.aspect * b[3] * (1.0 if cut_bottom else self.config.amodal_tolerance):
+            if c.mask is None or not b[2] > self.aspect * b[3] * self.config.amodal_tolerance:
                 continue
             top, h_full = b[1] - b[3] / 2, b[2] / self.aspect
             if top + h_full > h_img and top <= 1.0:
