@@ -248,7 +248,6 @@ class DiffusionPlanner:
         return np.stack([self.critic.refine(o, medoid(p[self.critic.select(o, p, t)]))
                          for p, o, t in zip(paths, occ, targets)])
 
-
     def _guide(self, occupancy: np.ndarray, draws: int):
         """The ``guide`` of ``TrajectoryDiffusion.sample`` for a batch whose image b has the
         predicted occupancy ``occupancy[b]`` and ``draws`` consecutive paths."""

@@ -211,6 +211,7 @@ def parse_guidance(text: str) -> GuidanceConfig:
     except ValueError as e:
         raise argparse.ArgumentTypeError(f"--{e}")
 
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="oavat planner eval", description="Evaluate planners on held-out samples.")
     ap.add_argument("--data", required=True)
