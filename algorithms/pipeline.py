@@ -48,6 +48,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from algorithms.control.close_look import CloseLook, CloseLookConfig
 from algorithms.control.follow import FollowConfig, FollowController
 from algorithms.perception.descriptor import Descriptor
 from algorithms.perception.distractors import DistractorConfig, DistractorMemory
@@ -163,6 +164,9 @@ class PipelineConfig:
     tracker: DCFConfig = field(default_factory=DCFConfig)
     state: StateMachineConfig = field(default_factory=StateMachineConfig)
     follow: FollowConfig = field(default_factory=FollowConfig)
+    # lost, a person come within ~2 m (cut by the image's bottom edge) whom the prototype half
+    # matches: back away from it and turn toward it until the matcher sees the whole body
+    close_look: CloseLookConfig = field(default_factory=CloseLookConfig)
 
     def __post_init__(self) -> None:
         if not -1.0 <= self.eta_s <= 1.0:
@@ -563,6 +567,7 @@ class OAVATPipeline:
         self.ground: GroundTracker | None = None   # made on the first frame (needs the image size)
         self._approach_left: float | None = None   # m still to fly toward the last-seen position (PLAN)
         self.aspect = config.amodal_aspect_init    # w / h of the target's unoccluded box (see amodal_size)
+        self.close_look = CloseLook(config.close_look)
 
     @property
     def phase(self) -> Phase:
@@ -693,12 +698,15 @@ class OAVATPipeline:
             # part too (else a re-acquisition from the amodal feature drops back to PREDICT);
             # the prototype enhancement keeps the segment's own feature
             self._frame_det, _ = self._amodal_features(image_rgb, det)
-        if cfg.camera_hfov_deg > 0 and dt > 0 and self._last_action[3] != 0.0 and self.tracking.kalman.initialized:
+        yaw_shift_px = 0.0
+        if cfg.camera_hfov_deg > 0 and dt > 0 and self._last_action[3] != 0.0:
             # the drone turned by yaw_rate * dt since the last frame (our own command): everything,
             # the target included, moved the other way in the image; the Kalman filter models the
             # target's motion, not the camera's, so move its box (TRACK and coasting alike)
             fx = 0.5 * image_rgb.shape[1] / math.tan(math.radians(cfg.camera_hfov_deg) / 2)
-            self.tracking.kalman.shift(-fx * math.tan(self._last_action[3] * dt))
+            yaw_shift_px = -fx * math.tan(self._last_action[3] * dt)
+            if self.tracking.kalman.initialized:
+                self.tracking.kalman.shift(yaw_shift_px)
         events: list[Transition] = []
         box_out, conf, sim, ema = None, 0.0, None, None
 
@@ -821,6 +829,8 @@ class OAVATPipeline:
                     reach = np.array([self._reachable(ground, b) for b in det.boxes])
                     allowed = reach if allowed is None else allowed & reach
                 known = self.detection.known_distractors(det, whole)   # on the (amodal) features matched
+                # the close look takes a person nearer than the prediction (no size gate)
+                look_ok = ~known if not (reach_on and phase != Phase.DETECT) else reach & ~known
                 if known.any():
                     allowed = ~known if allowed is None else allowed & ~known
                 if predicted is not None:   # near the Kalman prediction first ...
@@ -830,6 +840,12 @@ class OAVATPipeline:
                     res = self.detection.match(det, allowed=allowed)
                     if res.index is not None and res.margin < cfg.redetect_min_margin:
                         res = MatchResult(None, res.scores, res.margin)
+            if phase != Phase.DETECT and (res is None or res.index is None):
+                # no detections this frame (none run, or nobody in view): the close look stops too
+                if det is not None and len(det) and res is not None:
+                    self.close_look.update(det.boxes, res.scores, look_ok, img_size, yaw_shift_px)
+                else:
+                    self.close_look.update(np.zeros((0, 4)), np.zeros(0), None, img_size)
             if res is not None and res.index is not None:
                 cand = det.candidates[res.index]
                 self.tracking.acquire(image_rgb, cand.box)
@@ -851,6 +867,8 @@ class OAVATPipeline:
             plan_box = ground.box(self.odometry, self.aspect, ground.toward_prediction(cfg.plan_box_lead))
         if self.state.phase != Phase.PLAN:
             self._approach_left = None
+        if self.state.phase in (Phase.TRACK, Phase.DETECT):
+            self.close_look.reset()
         action = self._act(image_rgb, box_out, predicted_box, dt, plan_box)
         self._last_action = np.asarray(action, dtype=np.float64).copy()
         return StepResult(self.state.phase, box_out, conf, action, events, predicted_box, sim, ema,
@@ -863,6 +881,9 @@ class OAVATPipeline:
         box, predicted, plan_box = self.amodal(box), self.amodal(predicted), self.amodal(plan_box)
         if phase == Phase.TRACK and box is not None:
             return self.controller.act(box, (w, h), dt)
+        if phase in (Phase.PREDICT, Phase.PLAN) and box is None and self.close_look.box is not None:
+            self.controller.reset()
+            return self.close_look.action((w, h))
         if phase == Phase.PREDICT and predicted is not None:
             return self.controller.act(predicted, (w, h), dt)
         if phase == Phase.PLAN and predicted is not None:
