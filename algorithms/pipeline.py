@@ -165,7 +165,7 @@ class PipelineConfig:
     state: StateMachineConfig = field(default_factory=StateMachineConfig)
     follow: FollowConfig = field(default_factory=FollowConfig)
     # lost, a person come within ~2 m (cut by the image's bottom edge) whom the prototype half
-    # matches: back away from it and turn toward it until the matcher sees the whole body
+    # matches: back away (still facing the prediction) until the matcher sees the whole body
     close_look: CloseLookConfig = field(default_factory=CloseLookConfig)
 
     def __post_init__(self) -> None:
@@ -870,6 +870,8 @@ class OAVATPipeline:
         if self.state.phase in (Phase.TRACK, Phase.DETECT):
             self.close_look.reset()
         action = self._act(image_rgb, box_out, predicted_box, dt, plan_box)
+        if box_out is None and self.close_look.box is not None:
+            action = self.close_look.back_off(action)
         self._last_action = np.asarray(action, dtype=np.float64).copy()
         return StepResult(self.state.phase, box_out, conf, action, events, predicted_box, sim, ema,
                           0 if det is None else len(det), snapped, plan_box)
@@ -881,9 +883,6 @@ class OAVATPipeline:
         box, predicted, plan_box = self.amodal(box), self.amodal(predicted), self.amodal(plan_box)
         if phase == Phase.TRACK and box is not None:
             return self.controller.act(box, (w, h), dt)
-        if phase in (Phase.PREDICT, Phase.PLAN) and box is None and self.close_look.box is not None:
-            self.controller.reset()
-            return self.close_look.action((w, h))
         if phase == Phase.PREDICT and predicted is not None:
             return self.controller.act(predicted, (w, h), dt)
         if phase == Phase.PLAN and predicted is not None:

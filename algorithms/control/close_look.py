@@ -1,17 +1,18 @@
-"""Close look: back away from, and turn toward, a person come within reach of the drone while the
-target is lost.
+"""Close look: back away from a person come within reach of the drone while the target is lost.
 
 Why: a walker who turns round behind an obstacle and comes back past the drone re-appears at about
 1 m, cut by the image's bottom edge (and often its side). Described chest-up, it matches the
-prototype at 0.4-0.6 against eta_s 0.7, so the PREDICT/PLAN re-detection refuses it, the drone
-keeps following a prediction that is going the other way, and the walker leaves the view sideways
-(4 of the 25 failures of the distractor maps in session 22, algorithms/README.md). Looking at such
-a person and backing off until the whole body is in view lets the matcher decide on a full view.
+prototype at 0.4-0.7 against eta_s 0.7, so the PREDICT/PLAN re-detection refuses it, the drone
+keeps closing on a prediction that is going the other way, and the walker leaves the view sideways
+(4 of the 25 failures of the distractor maps in session 22, algorithms/README.md). Backing off
+while such a person is close lets the matcher decide on a fuller view.
 
-The candidate is chosen once (the best prototype similarity above ``min_similarity`` among the
-ones the caller allows: reachable from the last sighting, not a remembered look-alike) and then
-followed by overlap with its previous box, shifted by the drone's own yaw, so that a look-alike
-crossing it does not take over. Pure, microseconds; no identity is claimed (nothing is fed to
+Only the forward speed is changed: the heading stays with the prediction (or the planner), because
+the person is as often a look-alike who walked between the drone and the hidden target (turning
+toward it, as first tried, lost the target behind it; session 24). The candidate is chosen once
+(the best prototype similarity above ``min_similarity`` among the ones the caller allows: reachable
+from the last sighting, not a remembered look-alike) and then followed by overlap with its previous
+box, shifted by the drone's own yaw. Pure, microseconds; no identity is claimed (nothing is fed to
 the Kalman filter, the prototype or the world-frame filter).
 """
 
@@ -34,15 +35,13 @@ class CloseLookConfig:
     min_similarity: float = 0.4      # cosine to the prototype to pick a candidate (not to keep it)
     keep_iou: float = 0.1            # overlap with the previous (yaw-shifted) box to keep following it
     retreat_speed: float = 0.8       # m/s backward while the person is close
-    yaw_gain: float = 2.0            # rad/s per unit horizontal error (the follow controller's kp)
-    yaw_limit: float = 1.75          # rad/s
     max_steps: int = 40              # frames of close look per loss, then the normal behaviour resumes
 
     def __post_init__(self) -> None:
         if not 0.0 < self.min_height_frac <= 1.0:
             raise ValueError(f"CloseLookConfig.min_height_frac must be in (0, 1], got {self.min_height_frac}")
-        if not (self.retreat_speed >= 0.0 and self.yaw_gain >= 0.0 and self.yaw_limit >= 0.0):
-            raise ValueError("CloseLookConfig.retreat_speed / yaw_gain / yaw_limit must be >= 0")
+        if not self.retreat_speed >= 0.0:
+            raise ValueError(f"CloseLookConfig.retreat_speed must be >= 0, got {self.retreat_speed}")
         if self.max_steps < 0:
             raise ValueError(f"CloseLookConfig.max_steps must be >= 0, got {self.max_steps}")
 
@@ -96,12 +95,11 @@ class CloseLook:
             self.steps += 1
         return self.box
 
-    def action(self, image_size: tuple[int, int]) -> np.ndarray:
-        """(4,) [v_forward, v_lateral, v_vertical, yaw_rate]: back away, turn toward the box."""
+    def back_off(self, action: np.ndarray) -> np.ndarray:
+        """(4,) [v_forward, v_lateral, v_vertical, yaw_rate] -> the same with v_forward at most
+        -retreat_speed m/s (the rest unchanged) while a person is being looked at."""
         if self.box is None:
-            raise RuntimeError("CloseLook.action: no person is being looked at")
-        cfg = self.config
-        half_w = image_size[0] / 2.0
-        ex = float(np.clip((self.box[0] - half_w) / half_w, -1.0, 1.0))
-        yaw = float(np.clip(cfg.yaw_gain * ex, -cfg.yaw_limit, cfg.yaw_limit))
-        return np.array([-cfg.retreat_speed, 0.0, 0.0, yaw])
+            raise RuntimeError("CloseLook.back_off: no person is being looked at")
+        out = np.array(action, dtype=np.float64)
+        out[0] = min(out[0], -self.config.retreat_speed)
+        return out

@@ -1,4 +1,4 @@
-"""Close look (algorithms/control/close_look.py): pick, follow and face a person come close while lost."""
+"""Close look (algorithms/control/close_look.py): pick and follow a person come close while lost, back off."""
 
 import numpy as np
 import pytest
@@ -45,17 +45,14 @@ def test_keeps_its_person_when_a_better_look_alike_crosses_and_shifts_with_the_y
     assert look.update(np.array([[62, 70, 20, 50]]), np.array([0.95]), None, SIZE) is None
 
 
-def test_action_backs_off_and_turns_toward_the_box_within_limits():
+def test_back_off_caps_the_forward_speed_only():
     cfg = CloseLookConfig()
     look = CloseLook(cfg)
     with pytest.raises(RuntimeError):
-        look.action(SIZE)
-    look.update(np.array([[10, 90, 20, 60]]), np.array([0.5]), None, SIZE)   # far left
-    a = look.action(SIZE)
-    assert a[0] == -cfg.retreat_speed and a[1] == a[2] == 0 and a[3] == -cfg.yaw_limit
-    look.reset()
-    look.update(np.array([[100, 90, 20, 60]]), np.array([0.5]), None, SIZE)  # a little right
-    assert look.action(SIZE)[3] == pytest.approx(cfg.yaw_gain * 20 / 80)
+        look.back_off(np.zeros(4))
+    look.update(np.array([[10, 90, 20, 60]]), np.array([0.5]), None, SIZE)
+    np.testing.assert_array_equal(look.back_off(np.array([1.0, 0.3, -0.1, 0.7])), [-cfg.retreat_speed, 0.3, -0.1, 0.7])
+    np.testing.assert_array_equal(look.back_off(np.array([-1.5, 0, 0, 0])), [-1.5, 0, 0, 0])   # already faster
 
 
 def test_bounded_per_loss_and_reset():
@@ -94,7 +91,9 @@ def test_pipeline_backs_away_from_a_close_look_alike_of_the_target_while_lost(le
     f, lab = _close_frame(seq, 45, left)
     r = pipe.step(f, 45 / 30.0, lab)
     assert r.phase == Phase.PREDICT and r.box is None and pipe.close_look.box is not None
-    assert r.action[0] == -cfg.close_look.retreat_speed and np.sign(r.action[3]) == (-1 if left else 1)
+    assert r.action[0] == -cfg.close_look.retreat_speed
+    # the heading stays with the prediction (right of the image's centre here), not the close person
+    assert np.sign(r.action[3]) == np.sign(r.predicted_box[0] - 160)
     # nobody in view any more: the close look stops and the prediction is followed again
     r = pipe.step(seq.frames[46], 46 / 30.0, seq.labels[46])
     assert pipe.close_look.box is None and r.action[0] >= 0
