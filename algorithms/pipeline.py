@@ -166,6 +166,7 @@ class PipelineConfig:
     follow: FollowConfig = field(default_factory=FollowConfig)
     # lost, a person come within ~2 m (cut by the image's bottom edge) whom the prototype half
     # matches: back away (still facing the prediction) until the matcher sees the whole body
+    # (off by default, see algorithms/control/close_look.py)
     close_look: CloseLookConfig = field(default_factory=CloseLookConfig)
 
     def __post_init__(self) -> None:

@@ -27,6 +27,9 @@
     oavat-direct     a plan tick whose straight line to the prediction the critic predicts clear
                      pursues the prediction instead of planning (the default before session 16);
                      oavat-nobox-direct the same for the no-box planner
+    oavat-close-look  lost, backs off (heading unchanged) from a person come within ~2 m, cut by the
+                     image's bottom edge, whom the prototype half matches (algorithms/control/
+                     close_look.py; session 24: 156 vs 155 of 180 on the distractor maps, off by default)
     oavat-true-box   diagnosis, not a tracker: the full pipeline whose planner is conditioned on
                      the ground-truth amodal box (when the target is in front of the camera),
                      what a perfect prediction would give the box condition
@@ -114,7 +117,8 @@ class _OAVAT:
                  planner: Optional[str] = "full", critic: bool = True, true_box: bool = False,
                  plan_box_lead: Optional[float] = None, distractors: bool = True,
                  measured_motion: bool = True, scan_pursuit: bool = True, direct_when_clear: bool = False,
-                 guidance: Optional["GuidanceConfig"] = None) -> None:
+                 guidance: Optional["GuidanceConfig"] = None, close_look: bool = False) -> None:
+        self.close_look = close_look   # back off from a close, half-matching person while lost
         self.measured_motion = measured_motion   # dead reckoning from info["flown"], not the commands
         self.augment, self.ema, self.kalman, self.planner_variant = augment, ema, kalman, planner
         self.distractors = distractors   # the distractor memory (algorithms/perception/distractors.py)
@@ -149,7 +153,8 @@ class _OAVAT:
         cfg = dataclasses.replace(base, augment=self.augment, camera_hfov_deg=hfov,
                                   ema=dataclasses.replace(base.ema, mode=self.ema),
                                   kalman=dataclasses.replace(base.kalman, mode=self.kalman),
-                                  distractors=dataclasses.replace(base.distractors, enabled=self.distractors))
+                                  distractors=dataclasses.replace(base.distractors, enabled=self.distractors),
+                                  close_look=dataclasses.replace(base.close_look, enabled=self.close_look))
         if self.plan_box_lead is not None:
             cfg = dataclasses.replace(cfg, plan_box_lead=self.plan_box_lead)
         self.hook = self._planner_factory(world.config.dt) if self._planner_factory else None
@@ -217,6 +222,8 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
                      lambda: _OAVAT(direct_when_clear=True)),
     "oavat-nobox-direct": ("the no-box planner with direct pursuit where the line is clear",
                            lambda: _OAVAT(planner="nobox", direct_when_clear=True)),
+    "oavat-close-look": ("lost, back off from a person come within ~2 m whom the prototype half matches",
+                         lambda: _OAVAT(close_look=True)),
     "oavat-true-box": ("diagnosis: planner conditioned on the ground-truth box", lambda: _OAVAT(true_box=True)),
     "oavat-guided": ("planner draws guided off the critic's predicted obstacles while sampling",
                      lambda: _OAVAT(guidance=_guidance())),

@@ -7,6 +7,10 @@ keeps closing on a prediction that is going the other way, and the walker leaves
 (4 of the 25 failures of the distractor maps in session 22, algorithms/README.md). Backing off
 while such a person is close lets the matcher decide on a fuller view.
 
+Measured (session 24, `--tracker oavat-close-look`): identity failures 8 -> 3 of 180 episodes, but
+`hidden` ones 15 -> 20, for 156 against 155 successes -- a tie, so it is off by default. It is also
+a sensible safety behaviour for a real drone (do not close on a person you cannot identify).
+
 Only the forward speed is changed: the heading stays with the prediction (or the planner), because
 the person is as often a look-alike who walked between the drone and the hidden target (turning
 toward it, as first tried, lost the target behind it; session 24). The candidate is chosen once
@@ -29,7 +33,7 @@ __all__ = ["CloseLookConfig", "CloseLook", "is_close"]
 
 @dataclass(frozen=True)
 class CloseLookConfig:
-    enabled: bool = True
+    enabled: bool = False            # off by default: 156 vs 155 of 180 on the distractor maps (session 24)
     min_height_frac: float = 0.45    # visible box height / image height, with the box cut by the bottom edge
     bottom_margin_px: float = 1.5    # "cut by the bottom edge": the box's lower side within this of it
     min_similarity: float = 0.4      # cosine to the prototype to pick a candidate (not to keep it)

@@ -22,8 +22,11 @@ def test_is_close_needs_the_bottom_edge_and_the_height():
     np.testing.assert_array_equal(is_close(boxes, SIZE, CloseLookConfig()), [True, False, False, True])
 
 
+ON = CloseLookConfig(enabled=True)
+
+
 def test_picks_the_best_allowed_match_above_the_floor():
-    look = CloseLook()
+    look = CloseLook(ON)
     boxes = np.array([[30, 90, 30, 60], [120, 90, 30, 60], [80, 60, 20, 50]])
     # the best similarity (box 2) is not close; box 1 is refused by the caller
     assert look.update(boxes, np.array([0.5, 0.6, 0.9]), np.array([True, False, True]), SIZE) is not None
@@ -34,7 +37,7 @@ def test_picks_the_best_allowed_match_above_the_floor():
 
 
 def test_keeps_its_person_when_a_better_look_alike_crosses_and_shifts_with_the_yaw():
-    look = CloseLook()
+    look = CloseLook(ON)
     look.update(np.array([[40, 90, 30, 60]]), np.array([0.45]), None, SIZE)
     # next frame: the drone turned left (the image moved right by 20 px); a look-alike that
     # matches better stands where the person was before the shift
@@ -46,7 +49,7 @@ def test_keeps_its_person_when_a_better_look_alike_crosses_and_shifts_with_the_y
 
 
 def test_back_off_caps_the_forward_speed_only():
-    cfg = CloseLookConfig()
+    cfg = ON
     look = CloseLook(cfg)
     with pytest.raises(RuntimeError):
         look.back_off(np.zeros(4))
@@ -56,7 +59,7 @@ def test_back_off_caps_the_forward_speed_only():
 
 
 def test_bounded_per_loss_and_reset():
-    look = CloseLook(CloseLookConfig(max_steps=3))
+    look = CloseLook(CloseLookConfig(enabled=True, max_steps=3))
     boxes, sims = np.array([[80, 90, 30, 60]]), np.array([0.5])
     assert [look.update(boxes, sims, None, SIZE) is not None for _ in range(5)] == [True, True, True, False, False]
     look.reset()
@@ -83,7 +86,7 @@ def test_pipeline_backs_away_from_a_close_look_alike_of_the_target_while_lost(le
     seg, desc = LabelImageSegmenter(), HSVStripeDescriptor()
     proto = build_prototype(seq.reference, seg, desc, aux=seq.reference_labels)
     # eta_s 0.95: the chest-up view is not matched, only looked at
-    cfg = PipelineConfig(eta_s=0.95, state=StateMachineConfig(plan_after=100))
+    cfg = PipelineConfig(eta_s=0.95, state=StateMachineConfig(plan_after=100), close_look=ON)
     pipe = OAVATPipeline(cfg, proto, seg, desc)
     for i in range(45):
         r = pipe.step(seq.frames[i], i / 30.0, seq.labels[i])
@@ -97,9 +100,8 @@ def test_pipeline_backs_away_from_a_close_look_alike_of_the_target_while_lost(le
     # nobody in view any more: the close look stops and the prediction is followed again
     r = pipe.step(seq.frames[46], 46 / 30.0, seq.labels[46])
     assert pipe.close_look.box is None and r.action[0] >= 0
-    # switched off: the same frame is ignored
-    pipe2 = OAVATPipeline(PipelineConfig(eta_s=0.95, state=StateMachineConfig(plan_after=100),
-                                         close_look=CloseLookConfig(enabled=False)), proto, seg, desc)
+    # switched off (the default): the same frame is ignored
+    pipe2 = OAVATPipeline(PipelineConfig(eta_s=0.95, state=StateMachineConfig(plan_after=100)), proto, seg, desc)
     for i in range(45):
         pipe2.step(seq.frames[i], i / 30.0, seq.labels[i])
     r2 = pipe2.step(f, 45 / 30.0, lab)

@@ -70,3 +70,15 @@ def test_guidance_is_off_by_default_and_a_named_configuration():
         pol = make_tracker(name)
         assert pol.planner_variant == variant
         assert pol._planner_factory(0.1).planner.guidance == GuidanceConfig(step_m2=0.15, iterations=2)
+
+
+def test_the_close_look_is_off_by_default_and_a_named_configuration():
+    from bench.track import run_episode
+    seen = {}
+
+    def on_step(policy, info, obs):
+        seen[policy.close_look] = policy.pipe.config.close_look.enabled
+
+    for name in ("oavat-pid", "oavat-close-look"):
+        run_episode(name, "parking_lot", 0, 1000, 2, on_step=on_step)
+    assert seen == {False: False, True: True}
