@@ -831,7 +831,7 @@ class OAVATPipeline:
                     allowed = reach if allowed is None else allowed & reach
                 known = self.detection.known_distractors(det, whole)   # on the (amodal) features matched
                 # the close look takes a person nearer than the prediction (no size gate)
-                look_ok = ~known if not (reach_on and phase != Phase.DETECT) else reach & ~known
+                look_ok = reach & ~known if reach_on and phase != Phase.DETECT else ~known
                 if known.any():
                     allowed = ~known if allowed is None else allowed & ~known
                 if predicted is not None:   # near the Kalman prediction first ...
@@ -842,10 +842,9 @@ class OAVATPipeline:
                     if res.index is not None and res.margin < cfg.redetect_min_margin:
                         res = MatchResult(None, res.scores, res.margin)
             if phase != Phase.DETECT and (res is None or res.index is None):
-                # no detections this frame (none run, or nobody in view): the close look stops too
-                if det is not None and len(det) and res is not None:
+                if res is not None:
                     self.close_look.update(det.boxes, res.scores, look_ok, img_size, yaw_shift_px)
-                else:
+                else:   # no detections this frame (none run, or nobody in view): the close look ends
                     self.close_look.update(np.zeros((0, 4)), np.zeros(0), None, img_size)
             if res is not None and res.index is not None:
                 cand = det.candidates[res.index]

@@ -74,18 +74,19 @@ class CloseLook:
     def update(self, boxes: np.ndarray, similarities: np.ndarray, allowed: np.ndarray | None,
                image_size: tuple[int, int], shift_px: float = 0.0) -> np.ndarray | None:
         """One lost frame's candidates: boxes (N, 4) px, similarities (N,) to the prototype,
-        allowed (N,) bool or None (all). shift_px: how far the image moved sideways since the
-        last frame from the drone's own yaw. Returns the box to look at, or None."""
+        allowed (N,) bool or None (all); N may be 0 (nobody in view: the look ends). shift_px: how
+        far the image moved sideways since the last frame from the drone's own yaw. Returns the
+        box to look at, or None."""
         cfg = self.config
         if not cfg.enabled or self.steps >= cfg.max_steps:
             self.box = None
             return None
         b = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
-        close = is_close(b, image_size, cfg) if len(b) else np.zeros(0, dtype=bool)
+        close = is_close(b, image_size, cfg)
         if self.box is not None:
             prev = self.box.copy()
             prev[0] += shift_px
-            ious = iou_matrix(prev, b)[0] if len(b) else np.zeros(0)
+            ious = iou_matrix(prev, b)[0]
             k = int(np.argmax(ious)) if ious.size else -1
             self.box = b[k].copy() if k >= 0 and ious[k] >= cfg.keep_iou and close[k] else None
         else:
