@@ -12,6 +12,13 @@ expert (A* to a viewpoint of the target 1 s on) gives the reachable share and it
 
     oavat planner replay record --tracker oavat --maps occlusion_single,occlusion_double --episodes 12 --seed 2000 --out states/
     oavat planner replay score states/ [--json]
+    oavat planner replay label states/ --out loop-labels.npz
+
+``label`` turns stored states into training samples for ``oavat planner train --extra``: the
+frame and the box the loop planned on, and the collector's expert (``plan_expert``, default
+``ExpertConfig``) from the drone's pose to a viewpoint of the target ``--future-s`` on, resampled
+to the planner's horizon in the drone's body frame (states without a reachable viewpoint are
+dropped and counted). The loop's own states, labelled by the expert: one round of DAgger.
 
 Variants (``--variants``): ``full`` (shipped model, 5 draws, critic, sight selection),
 ``full-nosight``, ``full-truebox`` (conditioned on the ground-truth amodal box), ``nobox``,
@@ -158,6 +165,40 @@ def score(files: Sequence[Path], variants: Sequence[str] = VARIANTS, weights: Op
     return out
 
 
+def label(files: Sequence[Path], future_index: int = 1, horizon: int = 8,
+          progress=print) -> dict[str, np.ndarray]:
+    """Expert labels for stored plan states -> {"image" (N, H, W, 3) uint8, "box" (N, 4) float32,
+    "traj" (N, horizon, 2) float32 body-frame m, "seed" (N,), "map_file" (N,) int (index into
+    ``files``)}; N counts only the states with a reachable viewpoint of the target
+    ``FUTURE_STEPS[future_index]`` steps on. Blocking (~10 ms of A* per state)."""
+    from algorithms.planning.geometry import resample_polyline, world_to_body
+    from bench.planner.expert import plan_expert
+    from sim.occupancy import OccupancyGrid
+
+    if not 0 <= future_index < len(FUTURE_STEPS):
+        raise ValueError(f"future_index must be in [0, {len(FUTURE_STEPS)}), got {future_index}")
+    keep: dict[str, list[Any]] = {"image": [], "box": [], "traj": [], "seed": [], "map_file": []}
+    for k, f in enumerate(files):
+        with np.load(f, allow_pickle=False) as z:
+            d = {key: z[key] for key in z.files}
+        raw = OccupancyGrid(d["grid"], float(d["resolution"]), tuple(float(v) for v in d["origin"]))
+        n_kept = 0
+        for i in range(len(d["box"])):
+            path = plan_expert(raw, d["pose"][i][:2], d["future"][i][future_index])
+            if path is None:
+                continue
+            keep["image"].append(d["image"][i])
+            keep["box"].append(np.asarray(d["box"][i], np.float32))
+            keep["traj"].append(resample_polyline(world_to_body(path.points_world, d["pose"][i]), horizon).astype(np.float32))
+            keep["seed"].append(int(d["seed"][i]))
+            keep["map_file"].append(k)
+            n_kept += 1
+        progress(f"replay label: {f}: {n_kept} of {len(d['box'])} states labelled")
+    if not keep["box"]:
+        raise ValueError("no state had a reachable viewpoint of the target: nothing to label")
+    return {key: np.stack(v) if key in ("image", "box", "traj") else np.asarray(v) for key, v in keep.items()}
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="oavat planner replay", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -174,7 +215,25 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--weights", default=None, help="folder with planner.pt, planner-nobox.pt, freespace.pt "
                                                    "(default: the shipped ones)")
     s.add_argument("--json", action="store_true", help="print one JSON object on the last line")
+    lb = sub.add_parser("label", help="expert paths for stored states: training samples for train --extra")
+    lb.add_argument("states", nargs="+", help=".npz files or folders of them")
+    lb.add_argument("--out", required=True, help="output .npz (image, box, traj, seed, map_file)")
+    lb.add_argument("--future-s", type=float, default=1.0, choices=[s / 10 for s in FUTURE_STEPS],
+                    help="the expert goes to a viewpoint of where the target is this long after the plan tick")
     return ap
+
+
+def _state_files(paths: Sequence[str], command: str) -> list[Path] | None:
+    """.npz files named or inside the folders named; None (after saying why) when there are none."""
+    missing = [s for s in paths if not Path(s).exists()]
+    if missing:
+        print(f"oavat planner replay {command}: not found: {', '.join(missing)}", file=sys.stderr)
+        return None
+    files = [p for s in paths for p in (sorted(Path(s).glob("*.npz")) if Path(s).is_dir() else [Path(s)])]
+    if not files:
+        print(f"oavat planner replay {command}: no .npz state files given", file=sys.stderr)
+        return None
+    return files
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -191,14 +250,20 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             np.savez_compressed(out / f"states-{m}.npz", **states)
             print(f"replay record: {len(states['box'])} states -> {out / f'states-{m}.npz'}")
         return 0
-    missing = [s for s in args.states if not Path(s).exists()]
-    if missing:
-        print(f"oavat planner replay score: not found: {', '.join(missing)}", file=sys.stderr)
+    files = _state_files(args.states, args.cmd)
+    if files is None:
         return 2
-    files = [p for s in args.states for p in (sorted(Path(s).glob("*.npz")) if Path(s).is_dir() else [Path(s)])]
-    if not files:
-        print("oavat planner replay score: no .npz state files given", file=sys.stderr)
-        return 2
+    if args.cmd == "label":
+        try:
+            out = label(files, FUTURE_STEPS.index(round(args.future_s * 10)),
+                        progress=lambda s: print(s, file=sys.stderr, flush=True))
+        except ValueError as exc:
+            print(f"oavat planner replay label: {exc}", file=sys.stderr)
+            return 2
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(args.out, **out)
+        print(f"replay label: {len(out['box'])} samples -> {args.out}")
+        return 0
     res = score(files, [v for v in args.variants.split(",") if v], args.weights)
     stream = sys.stderr if args.json else sys.stdout
     print(f"{res['states']} plan states; line of sight from the end point to the target "

@@ -8,7 +8,10 @@ mirror-symmetric. With ``clearance_weight`` > 0 the loss adds that weight times 
 the batch, of alpha-bar_k times the clean trajectory's clearance penalty (``bench.planner.clearance``:
 metres by which the path, read from the predicted noise, comes nearer an obstacle than
 ``clearance_margin_m``); the signal level alpha-bar_k keeps it off the steps where the network can
-only guess. Blocking and CPU bound; ``threads`` caps torch's intra-op threads.
+only guess. ``extra`` appends other samples (``oavat planner replay label`` files: the closed
+loop's plan states with expert paths) to the training split, each ``extra_repeat`` times; ``init``
+starts from a checkpoint's inference weights (fine-tuning; its architecture is kept). Blocking and
+CPU bound; ``threads`` caps torch's intra-op threads.
 
 CLI: ``python -m bench.planner.train --data DIR --out DIR [--nobox] [--epochs N] [--resume]``.
 """
@@ -55,6 +58,10 @@ class TrainConfig:
         clearance_weight: weight of the clearance penalty (0 = the plain epsilon-MSE).
         clearance_margin_m: the penalty's margin (None = the data set expert's drone radius plus
             clearance, 0.3 m for the shipped data).
+        extra: .npz files of extra training samples (image, box, traj; ``replay label``), appended
+            to the training split only. extra_repeat: how many times each is appended.
+        init: checkpoint whose inference weights start the training (None = random init); its
+            architecture replaces ``model``, and it must agree on ``use_box``.
     """
 
     data: str
@@ -77,9 +84,12 @@ class TrainConfig:
     resume: bool = False
     clearance_weight: float = 0.0
     clearance_margin_m: float | None = None
+    extra: tuple[str, ...] = ()
+    extra_repeat: int = 1
+    init: str | None = None
 
     def __post_init__(self) -> None:
-        for name in ("epochs", "batch_size", "threads", "log_every", "val_every"):
+        for name in ("epochs", "batch_size", "threads", "log_every", "val_every", "extra_repeat"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"TrainConfig.{name} must be a positive integer, got {v!r}")
@@ -93,6 +103,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.clearance_weight must be >= 0, got {self.clearance_weight}")
         if self.clearance_margin_m is not None and not self.clearance_margin_m > 0:
             raise ValueError(f"TrainConfig.clearance_margin_m must be > 0, got {self.clearance_margin_m}")
+        if self.extra and self.clearance_weight > 0:
+            raise ValueError("TrainConfig.extra samples carry no occupancy grid: they cannot train with clearance_weight > 0")
 
 
 class EMA:
@@ -158,6 +170,31 @@ def _add_fields(arrays: dict[str, np.ndarray], resolution: float, field: Clearan
     out = {k: v for k, v in arrays.items() if k not in ("grid", "grid_origin", "tracker_pose")}
     out["clearance"] = distance_fields(arrays, resolution, field)
     return out
+
+
+@torch.no_grad()
+def _append_extra(tr: dict[str, np.ndarray], files: Sequence[str], repeat: int, image_shape: tuple[int, ...],
+                  horizon: int) -> tuple[dict[str, np.ndarray], int]:
+    """Training arrays with the extra files' samples appended ``repeat`` times (index -1) -> (arrays, count
+    of distinct extra samples). Raises ValueError naming a file that is missing or does not fit."""
+    parts: dict[str, list[np.ndarray]] = {k: [tr[k]] for k in ("image", "box", "traj", "index")}
+    count = 0
+    for f in files:
+        try:
+            with np.load(f, allow_pickle=False) as z:
+                img, box, traj = z["image"], z["box"].astype(np.float32), z["traj"].astype(np.float32)
+        except (OSError, KeyError, ValueError) as exc:
+            raise ValueError(f"extra samples {f!r}: not a replay label file ({exc})") from None
+        if img.shape[1:] != image_shape or traj.shape[1:] != (horizon, 2) or not len(img) == len(box) == len(traj):
+            raise ValueError(f"extra samples {f!r}: images {img.shape[1:]} / paths {traj.shape[1:]} do not fit "
+                             f"the model ({image_shape}, ({horizon}, 2))")
+        count += len(img)
+        for _ in range(repeat):
+            parts["image"].append(img)
+            parts["box"].append(box)
+            parts["traj"].append(traj)
+            parts["index"].append(np.full(len(img), -1, dtype=np.int64))
+    return {k: np.concatenate(v) for k, v in parts.items()}, count
 
 
 @torch.no_grad()
@@ -233,7 +270,22 @@ def train(cfg: TrainConfig, progress: Callable[[str], None] = print) -> dict[str
     if tr["traj"].shape[1] != cfg.model.horizon:
         raise ValueError(f"data horizon {tr['traj'].shape[1]} != model horizon {cfg.model.horizon}")
     torch.manual_seed(cfg.seed)
-    model = TrajectoryDiffusion(cfg.model)
+    if cfg.init is not None:
+        init = read_checkpoint(cfg.init)
+        if init["config"].use_box != cfg.model.use_box:
+            raise ValueError(f"init checkpoint {cfg.init!r} has use_box={init['config'].use_box}, "
+                             f"the run asks for use_box={cfg.model.use_box}")
+        cfg = replace(cfg, model=init["config"])
+        model = TrajectoryDiffusion(cfg.model)
+        model.load_state_dict(init["model"])   # float16 inference weights, cast on copy
+        progress(f"train: initialised from {cfg.init}")
+    else:
+        model = TrajectoryDiffusion(cfg.model)
+    if cfg.extra:
+        tr, n_extra = _append_extra(tr, cfg.extra, cfg.extra_repeat,
+                                    (cfg.model.image_height, cfg.model.image_width, 3), cfg.model.horizon)
+        progress(f"train: {n_extra} extra samples x {cfg.extra_repeat} from {len(cfg.extra)} file(s)")
+        n = len(tr["index"])
     model.train()
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps_per_epoch = max(1, n // cfg.batch_size) if n >= cfg.batch_size else 1
@@ -357,6 +409,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--ddim-steps", type=int, default=None, help="default DDIM steps stored in the checkpoint")
     ap.add_argument("--clearance-weight", type=float, default=0.0,
                     help="weight of the obstacle-clearance penalty on the predicted clean path (0 = off)")
+    ap.add_argument("--extra", action="append", default=[], metavar="NPZ",
+                    help="extra training samples (oavat planner replay label output); repeatable")
+    ap.add_argument("--extra-repeat", type=int, default=1, help="times each extra sample is appended")
+    ap.add_argument("--init", default=None, metavar="CKPT", help="start from this checkpoint's weights (fine-tune)")
     ap.add_argument("--clearance-margin", type=float, default=None,
                     help="the penalty's margin in metres (default: the expert's drone radius + clearance)")
     return ap
@@ -373,11 +429,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                           lr=args.lr, max_steps=args.max_steps, threads=args.threads, seed=args.seed,
                           train_limit=args.train_limit, val_limit=args.val_limit, log_every=args.log_every,
                           flip=not args.no_flip, resume=args.resume, clearance_weight=args.clearance_weight,
-                          clearance_margin_m=args.clearance_margin)
+                          clearance_margin_m=args.clearance_margin, extra=tuple(args.extra),
+                          extra_repeat=args.extra_repeat, init=args.init)
     except ValueError as exc:
         print(f"oavat planner train: {exc}", file=sys.stderr)
         return 2
-    train(cfg)
+    try:
+        train(cfg)
+    except ValueError as exc:   # a bad --extra file or --init checkpoint (CheckpointError is one)
+        print(f"oavat planner train: {exc}", file=sys.stderr)
+        return 2
     return 0
 
 

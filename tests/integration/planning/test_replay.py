@@ -62,3 +62,27 @@ def test_record_keeps_the_planner_calls_of_a_real_episode(tmp_path):
     assert states["grid"].dtype == bool and states["grid"].any()
     with pytest.raises(ValueError, match="no planner"):
         replay.record_map("oavat-pid", "occlusion_single", 1, 2000, max_steps=20, progress=lambda s: None)
+
+
+def test_label_gives_the_expert_path_to_a_viewpoint_of_the_target_one_second_on(tmp_path, capsys):
+    grid = _wall_state(tmp_path / "s.npz")
+    out = replay.label([tmp_path / "s.npz"], progress=lambda s: None)
+    assert out["image"].shape == (1, 120, 160, 3) and out["box"].shape == (1, 4) and out["traj"].shape == (1, 8, 2)
+    traj = out["traj"][0].astype(float)   # body frame = world frame here (pose 0)
+    from bench.planner.expert import segments_free
+    pts = np.vstack([np.zeros((1, 2)), traj])
+    inflated = grid.inflate(0.15)
+    assert np.all(segments_free(inflated.occupied, inflated, pts[:-1], pts[1:]))
+    # the end sees where the target is 1 s on, (3, 1), past the wall's end at y = 1
+    assert segments_free(grid.occupied, grid, traj[-1:], np.array([3.0, 1.0]))[0]
+    assert traj[-1, 1] > 0.5            # round the wall on the side the target walks to
+    np.testing.assert_array_equal(out["image"][0], np.load(tmp_path / "s.npz")["image"][0])
+    assert replay.main(["label", str(tmp_path), "--out", str(tmp_path / "labels" / "l.npz")]) == 0
+    assert np.load(tmp_path / "labels" / "l.npz")["traj"].shape == (1, 8, 2)
+    # a state whose target cannot be seen from anywhere reachable is dropped; none left is an error
+    with np.load(tmp_path / "s.npz") as z:
+        d = dict(z)
+    d["pose"] = np.array([[2.0, 0.0, 0.0]])   # inside the wall
+    np.savez_compressed(tmp_path / "bad.npz", **d)
+    assert replay.main(["label", str(tmp_path / "bad.npz"), "--out", str(tmp_path / "x.npz")]) == 2
+    assert "nothing to label" in capsys.readouterr().err

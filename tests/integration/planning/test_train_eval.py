@@ -37,6 +37,32 @@ def test_training_with_the_clearance_penalty_logs_it_and_validates_it(small_data
     assert DiffusionPlanner.load(tmp_path / "best.pt").uses_box is True
 
 
+def test_fine_tuning_from_a_checkpoint_with_extra_samples(small_dataset, tmp_path, capsys):
+    """``init`` starts from a checkpoint's weights (and keeps its architecture); ``extra`` samples
+    join the training split ``extra_repeat`` times; files that do not fit are clear errors."""
+    root, _ = small_dataset
+    common = dict(data=str(root), batch_size=8, train_limit=16, val_limit=4, log_every=1, threads=1)
+    train(TrainConfig(out=str(tmp_path / "base"), model=TINY, epochs=1, **common), progress=lambda s: None)
+    from bench.planner.dataset import load_arrays
+    tr = load_arrays(root, "train")
+    np.savez_compressed(tmp_path / "extra.npz", image=tr["image"][:3], box=tr["box"][:3], traj=tr["traj"][:3])
+    lines: list[str] = []
+    hist = train(TrainConfig(out=str(tmp_path / "tuned"), epochs=1, init=str(tmp_path / "base" / "best.pt"),
+                             extra=(str(tmp_path / "extra.npz"),), extra_repeat=8, **common), progress=lines.append)
+    assert any("initialised from" in s for s in lines) and any("3 extra samples x 8" in s for s in lines)
+    assert hist["step"] == [1, 2, 3, 4, 5]          # (16 + 24) samples / batch 8
+    assert hist["config"]["model"] == TINY.to_dict()  # the checkpoint's architecture, not the default
+    assert hist["loss"][0] < 1.0                      # starts trained, not from random weights
+    np.savez_compressed(tmp_path / "wrong.npz", image=tr["image"][:3, :60], box=tr["box"][:3], traj=tr["traj"][:3])
+    from bench.planner.train import main as train_main
+    assert train_main(["--data", str(root), "--out", str(tmp_path / "x"), "--extra", str(tmp_path / "wrong.npz"),
+                       "--init", str(tmp_path / "base" / "best.pt"), "--train-limit", "16", "--threads", "1"]) == 2
+    assert "do not fit" in capsys.readouterr().err
+    assert train_main(["--data", str(root), "--out", str(tmp_path / "y"), "--nobox",
+                       "--init", str(tmp_path / "base" / "best.pt"), "--threads", "1"]) == 2
+    assert "use_box=True" in capsys.readouterr().err
+
+
 def test_resume_and_eval_json(small_dataset, tmp_path, capsys):
     root, _ = small_dataset
     common = dict(data=str(root), model=TINY, batch_size=8, train_limit=16, val_limit=4, log_every=1, threads=1)
