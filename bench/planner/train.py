@@ -172,7 +172,6 @@ def _add_fields(arrays: dict[str, np.ndarray], resolution: float, field: Clearan
     return out
 
 
-@torch.no_grad()
 def _append_extra(tr: dict[str, np.ndarray], files: Sequence[str], repeat: int, image_shape: tuple[int, ...],
                   horizon: int) -> tuple[dict[str, np.ndarray], int]:
     """Training arrays with the extra files' samples appended ``repeat`` times (index -1) -> (arrays, count
