@@ -49,7 +49,6 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from algorithms.planning.geometry import resample_polyline, world_to_body
 from bench.planner.expert import ExpertConfig, plan_expert
 from bench.planner.scene import (STRUCTURES, SceneConfig, layout_to_arrays, occupancy, padded_grid, render_layout,
                                  sample_layout)
@@ -188,7 +187,7 @@ def make_sample(index: int, cfg: CollectConfig, stats: dict[str, int] | None = N
         if expert is None:
             stats["rejected_expert"] = stats.get("rejected_expert", 0) + 1
             continue
-        traj = resample_polyline(world_to_body(expert.points_world, tracker), cfg.horizon)
+        traj = expert.waypoints_body(tracker, cfg.horizon)
         stats["kept"] = stats.get("kept", 0) + 1
         return {
             "image": obs.rgb,

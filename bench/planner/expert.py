@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from algorithms.planning.geometry import resample_polyline, world_to_body
 from sim.astar import Cell, astar_to_goals, simplify
 from sim.occupancy import OccupancyGrid, obstacle_distance
 
@@ -84,6 +85,11 @@ class ExpertPath:
     points_world: np.ndarray
     goal_distance: float
     length_m: float
+
+    def waypoints_body(self, pose: np.ndarray, horizon: int) -> np.ndarray:
+        """The planner's training target: (horizon, 2) float64 body-frame metres of ``pose``
+        (x, y, yaw), equally spaced in arc length, start (0, 0) implied (``resample_polyline``)."""
+        return resample_polyline(world_to_body(self.points_world, pose), horizon)
 
 
 def segments_free(occupied: np.ndarray, grid: OccupancyGrid, a: np.ndarray, b: np.ndarray) -> np.ndarray:

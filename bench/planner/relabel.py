@@ -27,7 +27,6 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from algorithms.planning.geometry import resample_polyline, world_to_body
 from bench.planner.collect import FIELDS, write_manifest
 from bench.planner.dataset import DatasetError, read_manifest
 from bench.planner.expert import ExpertConfig, plan_expert
@@ -46,7 +45,7 @@ def relabel_arrays(z: dict[str, np.ndarray], structures: Sequence[str], resoluti
         if path is None:
             continue
         keep.append(k)
-        traj.append(resample_polyline(world_to_body(path.points_world, pose), horizon))
+        traj.append(path.waypoints_body(pose, horizon))
         goal_d.append(path.goal_distance)
         length.append(path.length_m)
     sel = np.asarray(keep, dtype=np.int64)

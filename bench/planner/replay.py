@@ -171,7 +171,6 @@ def label(files: Sequence[Path], future_index: int = 1, horizon: int = 8,
     "traj" (N, horizon, 2) float32 body-frame m, "seed" (N,), "map_file" (N,) int (index into
     ``files``)}; N counts only the states with a reachable viewpoint of the target
     ``FUTURE_STEPS[future_index]`` steps on. Blocking (~10 ms of A* per state)."""
-    from algorithms.planning.geometry import resample_polyline, world_to_body
     from bench.planner.expert import plan_expert
     from sim.occupancy import OccupancyGrid
 
@@ -189,7 +188,7 @@ def label(files: Sequence[Path], future_index: int = 1, horizon: int = 8,
                 continue
             keep["image"].append(d["image"][i])
             keep["box"].append(np.asarray(d["box"][i], np.float32))
-            keep["traj"].append(resample_polyline(world_to_body(path.points_world, d["pose"][i]), horizon).astype(np.float32))
+            keep["traj"].append(path.waypoints_body(d["pose"][i], horizon).astype(np.float32))
             keep["seed"].append(int(d["seed"][i]))
             keep["map_file"].append(k)
             n_kept += 1
