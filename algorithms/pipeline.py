@@ -49,6 +49,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from algorithms.control.close_look import CloseLook, CloseLookConfig
+from algorithms.control.trail import TrailConfig, TrailFollower
 from algorithms.control.follow import FollowConfig, FollowController
 from algorithms.perception.descriptor import Descriptor
 from algorithms.perception.distractors import DistractorConfig, DistractorMemory
@@ -168,6 +169,10 @@ class PipelineConfig:
     # matches: back away (still facing the prediction) until the matcher sees the whole body
     # (off by default, see algorithms/control/close_look.py)
     close_look: CloseLookConfig = field(default_factory=CloseLookConfig)
+    # TRACK / PREDICT with world-frame coasting: add the lateral speed that keeps the drone on the
+    # target's own path (its breadcrumbs), follow distance behind, instead of cutting its corners
+    # (algorithms/control/trail.py)
+    trail: TrailConfig = field(default_factory=TrailConfig)
 
     def __post_init__(self) -> None:
         if not -1.0 <= self.eta_s <= 1.0:
@@ -569,6 +574,7 @@ class OAVATPipeline:
         self._approach_left: float | None = None   # m still to fly toward the last-seen position (PLAN)
         self.aspect = config.amodal_aspect_init    # w / h of the target's unoccluded box (see amodal_size)
         self.close_look = CloseLook(config.close_look)
+        self.trail = TrailFollower(config.trail)
 
     @property
     def phase(self) -> Phase:
@@ -794,6 +800,7 @@ class OAVATPipeline:
                     # than the correlation filter's box (simulator: range error rms 0.28 vs 0.44 m)
                     zg = det.boxes[j] if (j is not None and cfg.ground_from_instance) else z
                     ground.update(self.amodal(zg), conf, self.odometry)
+                    self.trail.add(ground.position)
                 if j is not None:   # gated: enhance only from a segmented instance, never a raw box
                     ema = self.detection.enhance(det.features[j], det, z, j)
                     self._learn_aspect(det, j, (image_rgb.shape[1], image_rgb.shape[0]))
@@ -854,11 +861,13 @@ class OAVATPipeline:
                 conf = 1.0
                 if ground is not None:
                     ground.update(self.amodal(box_out), conf, self.odometry)
+                    self.trail.add(ground.position)
             events += self.state.step(matched=box_out is not None)
             if self.state.phase == Phase.DETECT and phase != Phase.DETECT:
                 self.tracking.kalman.clear()  # gave up: forget the stale prediction
                 if ground is not None:
                     ground.clear()
+                self.trail.clear()
         if phase == Phase.PLAN and self.state.phase != Phase.PLAN and hasattr(self.planner, "reset"):
             self.planner.reset()   # PLAN ended (re-acquired / gave up): the next PLAN plans afresh
         predicted_box, plan_box = self.tracking.kalman.box, None
@@ -881,10 +890,11 @@ class OAVATPipeline:
         h, w = image.shape[:2]
         phase = self.state.phase
         box, predicted, plan_box = self.amodal(box), self.amodal(predicted), self.amodal(plan_box)
-        if phase == Phase.TRACK and box is not None:
-            return self.controller.act(box, (w, h), dt)
-        if phase == Phase.PREDICT and predicted is not None:
-            return self.controller.act(predicted, (w, h), dt)
+        if (phase == Phase.TRACK and box is not None) or (phase == Phase.PREDICT and predicted is not None):
+            action = self.controller.act(box if phase == Phase.TRACK else predicted, (w, h), dt)
+            if self.ground is not None and self.ground.initialized:
+                action[1] = self.trail.lateral(self.odometry)
+            return action
         if phase == Phase.PLAN and predicted is not None:
             if self.planner is not None:
                 nbox = normalize_box(predicted, w, h)

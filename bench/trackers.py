@@ -30,6 +30,10 @@
     oavat-close-look  lost, backs off (heading unchanged) from a person come within ~2 m, cut by the
                      image's bottom edge, whom the prototype half matches (algorithms/control/
                      close_look.py; session 24: 156 vs 155 of 180 on the distractor maps, off by default)
+    oavat-trail      TRACK / PREDICT add the lateral speed that keeps the drone on the target's own
+                     path, follow distance behind it, instead of cutting the corners it turns
+                     (algorithms/control/trail.py; off by default)
+    oracle-trail     the oracle with the same trail following, on the ground-truth positions
     oavat-true-box   diagnosis, not a tracker: the full pipeline whose planner is conditioned on
                      the ground-truth amodal box (when the target is in front of the camera),
                      what a perfect prediction would give the box condition
@@ -39,7 +43,7 @@
 
 A configuration whose parts do not exist yet (e.g. no planner checkpoint) is refused with
 `Unavailable`, never approximated. Each tracker is a policy: `reset(world, obs, info)`, then
-`act(obs, info) -> action (4,)`. Only `oracle` and `oavat-true-box` read the ground truth in `info`;
+`act(obs, info) -> action (4,)`. Only `oracle`, `oracle-trail` and `oavat-true-box` read the ground truth in `info`;
 the pipelines read `info["flown"]`, the drone's own measured motion (what a Tello's velocity
 telemetry gives), for their dead reckoning.
 """
@@ -81,6 +85,23 @@ class _Oracle:
         return self.policy.act(obs, info)
 
 
+class _OracleTrail(_Oracle):
+    """The oracle's forward / vertical / yaw commands, with the lateral speed of
+    `algorithms.control.trail` on the ground-truth target positions and drone pose."""
+
+    def reset(self, world, obs, info) -> None:
+        from algorithms.control.trail import TrailConfig, TrailFollower
+        self.trail = TrailFollower(TrailConfig(enabled=True, distance_m=self.policy.d_star))
+
+    def act(self, obs, info) -> np.ndarray:
+        from algorithms.tracking.ground import Odometry
+        a = self.policy.act(obs, info)
+        self.trail.add(np.asarray(info["target_pose"][:2], dtype=np.float64))
+        x, y, _, yaw = info["drone_pose"]
+        a[1] = self.trail.lateral(Odometry(x, y, yaw))
+        return a
+
+
 class _Idle:
     def reset(self, world, obs, info) -> None:
         pass
@@ -117,8 +138,10 @@ class _OAVAT:
                  planner: Optional[str] = "full", critic: bool = True, true_box: bool = False,
                  plan_box_lead: Optional[float] = None, distractors: bool = True,
                  measured_motion: bool = True, scan_pursuit: bool = True, direct_when_clear: bool = False,
-                 guidance: Optional["GuidanceConfig"] = None, close_look: bool = False) -> None:
+                 guidance: Optional["GuidanceConfig"] = None, close_look: bool = False,
+                 trail: bool = False) -> None:
         self.close_look = close_look   # back off from a close, half-matching person while lost
+        self.trail = trail   # keep to the target's own path (algorithms/control/trail.py)
         self.measured_motion = measured_motion   # dead reckoning from info["flown"], not the commands
         self.augment, self.ema, self.kalman, self.planner_variant = augment, ema, kalman, planner
         self.distractors = distractors   # the distractor memory (algorithms/perception/distractors.py)
@@ -154,7 +177,8 @@ class _OAVAT:
                                   ema=dataclasses.replace(base.ema, mode=self.ema),
                                   kalman=dataclasses.replace(base.kalman, mode=self.kalman),
                                   distractors=dataclasses.replace(base.distractors, enabled=self.distractors),
-                                  close_look=dataclasses.replace(base.close_look, enabled=self.close_look))
+                                  close_look=dataclasses.replace(base.close_look, enabled=self.close_look),
+                                  trail=dataclasses.replace(base.trail, enabled=self.trail))
         if self.plan_box_lead is not None:
             cfg = dataclasses.replace(cfg, plan_box_lead=self.plan_box_lead)
         self.hook = self._planner_factory(world.config.dt) if self._planner_factory else None
@@ -224,6 +248,9 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
                            lambda: _OAVAT(planner="nobox", direct_when_clear=True)),
     "oavat-close-look": ("lost, back off from a person come within ~2 m whom the prototype half matches",
                          lambda: _OAVAT(close_look=True)),
+    "oavat-trail": ("TRACK / PREDICT keep to the target's own path, follow distance behind it",
+                    lambda: _OAVAT(trail=True)),
+    "oracle-trail": ("steers on ground truth, keeping to the target's own path", _OracleTrail),
     "oavat-true-box": ("diagnosis: planner conditioned on the ground-truth box", lambda: _OAVAT(true_box=True)),
     "oavat-guided": ("planner draws guided off the critic's predicted obstacles while sampling",
                      lambda: _OAVAT(guidance=_guidance())),

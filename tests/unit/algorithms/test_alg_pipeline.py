@@ -435,3 +435,32 @@ def test_the_scan_can_swing_the_direct_pursuit_too(occl):
         res = run(OAVATPipeline(cfg, proto_of(occl), SEG, DESC, planner=Swung(angle)), occl)
         yaw[angle] = np.array([r.action[3] for r in res if r.phase == Phase.PLAN])
     assert len(yaw[0.0]) and np.mean(yaw[0.5][3:]) < np.mean(yaw[0.0][3:]) - 0.1   # yaw_rate + = clockwise
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_trail_following_adds_the_lateral_speed_toward_the_target_path(occl, enabled):
+    """With world-frame coasting, TRACK / PREDICT fly sideways toward the point of the target's own
+    path the follow distance behind it (algorithms/control/trail.py); off, the lateral speed is 0."""
+    from algorithms.control.trail import TrailConfig
+
+    cfg = PipelineConfig(camera_hfov_deg=70.2, trail=TrailConfig(enabled=enabled))
+    p = OAVATPipeline(cfg, proto_of(occl), SEG, DESC)
+    sideways = []   # (aim's body y m, + = left; the command's v_lateral, + = right) at the command's pose
+    orig = p._act
+
+    def act(*a, **k):
+        out = orig(*a, **k)
+        aim = p.trail.aim()
+        if aim is not None and p.phase in (Phase.TRACK, Phase.PREDICT):
+            sideways.append((p.odometry.to_body(aim)[1], out[1]))
+        return out
+
+    p._act = act
+    res = run(p, occl)
+    assert len(p.trail) > 10   # the walker's ground points were kept as breadcrumbs
+    moved = [(left, v) for left, v in sideways if abs(left) > 0.05]
+    assert moved, "the target walked sideways: the aim point should lie off the drone's axis"
+    if enabled:
+        assert all(v == pytest.approx(-max(-1.0, min(1.0, 1.5 * left))) for left, v in moved)
+    else:
+        assert all(r.action[1] == 0.0 for r in res)
