@@ -8,7 +8,15 @@ the walker has just walked through. This adds only the lateral speed that brings
 sideways onto that point of the path; the box PID keeps the heading, the range and the altitude.
 
 The path is the world-frame filter's target position (``GroundTracker.position``, odometry frame)
-at confident sightings, kept as breadcrumbs ``spacing_m`` apart. Pure, microseconds per call.
+at confident sightings, kept as breadcrumbs ``spacing_m`` apart; a point more than ``max_gap_m``
+from the last starts a new path. Pure, microseconds per call.
+
+Measured (session 26, distractor maps, `oavat bench track --maps parking_lot,urban_city,
+complex_room --episodes 10 --seed S --jobs 2 --failures --json`, S = 1000, 2000, 3000, 4000, 6000,
+7000): on ground truth it is worth a lot, the oracle 161 -> 173 of 180 (`--tracker oracle-trail`;
+`hidden` failures 19 -> 7), but the pipeline with it (`--tracker oavat-trail`) scored 148 against
+155, with more `hidden` failures (20 against 15), so it is off by default (algorithms/README.md,
+twenty-sixth round).
 """
 
 from __future__ import annotations
@@ -26,7 +34,7 @@ __all__ = ["TrailConfig", "TrailFollower"]
 
 @dataclass(frozen=True)
 class TrailConfig:
-    enabled: bool = False            # off by default (see the module docstring: measured, no gain)
+    enabled: bool = False            # off by default: 148 vs 155 of 180 for the pipeline (session 26)
     distance_m: float = 2.5          # path length behind the walker to aim at (the follow distance)
     gain: float = 1.5                # 1/s: lateral speed per metre the aim point lies to the side
     max_lateral_mps: float = 1.0     # cap of the added lateral speed (m/s)
@@ -98,8 +106,8 @@ class TrailFollower:
 
     def lateral(self, odom: Odometry) -> float:
         """v_lateral (m/s, + = right) toward the aim point's side, capped; 0 without one."""
-        aim = self.aim()
-        if aim is None or not self.config.enabled:
+        aim = self.aim() if self.config.enabled else None
+        if aim is None:
             return 0.0
         left = float(odom.to_body(aim)[1])   # body y: + = left
         v = self.config.gain * left
