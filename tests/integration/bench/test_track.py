@@ -63,3 +63,14 @@ def test_failures_are_classified_and_drawn_around_the_loss(tmp_path, capsys):
     assert strip is not None and strip.shape[1] == 4 * 160 and strip.shape[0] % 120 == 0
     view = cv2.imread(str(tmp_path / "failures" / "idle-simple_room-1000-topdown.png"))
     assert view is not None and view.shape[0] > 200 and view.std() > 10    # drawn, not blank
+
+
+def test_oracle_trail_flies_sideways_onto_the_target_path_where_the_oracle_does_not():
+    from bench.track import TRACE_COLUMNS, run_episode
+
+    col = TRACE_COLUMNS.index("v_lateral")
+    lateral = {t: [float(row[col]) for row in run_episode(t, "complex_room", 0, 3000, 120, trace=True).trace]
+               for t in ("oracle", "oracle-trail")}
+    assert all(v == 0.0 for v in lateral["oracle"])
+    assert max(abs(v) for v in lateral["oracle-trail"]) > 0.1   # the walker turned: the trail leads sideways
+    assert max(abs(v) for v in lateral["oracle-trail"]) <= 1.0 + 1e-9   # TrailConfig.max_lateral_mps
