@@ -49,8 +49,8 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from algorithms.control.close_look import CloseLook, CloseLookConfig
-from algorithms.control.trail import TrailConfig, TrailFollower
 from algorithms.control.follow import FollowConfig, FollowController
+from algorithms.control.trail import TrailConfig, TrailFollower
 from algorithms.perception.descriptor import Descriptor
 from algorithms.perception.distractors import DistractorConfig, DistractorMemory
 from algorithms.perception.ema import EMAConfig, PrototypeUpdater, UpdateDecision
