@@ -34,6 +34,9 @@
                      path, follow distance behind it, instead of cutting the corners it turns
                      (algorithms/control/trail.py; off by default)
     oracle-trail     the oracle with the same trail following, on the ground-truth positions
+    oavat-true-trail  diagnosis, not a tracker: the full pipeline whose TRACK / PREDICT lateral speed
+                     is the trail's on the ground-truth positions (oracle-trail's), its other
+                     commands its own: what a perfect trail estimate would give the pipeline
     oavat-true-box   diagnosis, not a tracker: the full pipeline whose planner is conditioned on
                      the ground-truth amodal box (when the target is in front of the camera),
                      what a perfect prediction would give the box condition
@@ -43,7 +46,7 @@
 
 A configuration whose parts do not exist yet (e.g. no planner checkpoint) is refused with
 `Unavailable`, never approximated. Each tracker is a policy: `reset(world, obs, info)`, then
-`act(obs, info) -> action (4,)`. Only `oracle`, `oracle-trail` and `oavat-true-box` read the ground
+`act(obs, info) -> action (4,)`. Only `oracle`, `oracle-trail`, `oavat-true-trail` and `oavat-true-box` read the ground
 truth in `info`; the pipelines read `info["flown"]`, the drone's own measured motion (what a Tello's
 velocity telemetry gives), for their dead reckoning.
 """
@@ -197,6 +200,28 @@ class _OAVAT:
         return self.last.action
 
 
+class _OAVATTrueTrail(_OAVAT):
+    """The full pipeline, its lateral speed in TRACK / PREDICT (world-frame filter initialised, as
+    `PipelineConfig.trail` does it) replaced by the trail's on the ground-truth target positions
+    and drone pose; its own trail stays off."""
+
+    def reset(self, world, obs, info) -> None:
+        from algorithms.control.trail import TrailConfig, TrailFollower
+        super().reset(world, obs, info)
+        self.true_trail = TrailFollower(TrailConfig(enabled=True))
+
+    def act(self, obs, info) -> np.ndarray:
+        from algorithms.tracking.ground import Odometry
+        from algorithms.tracking.state_machine import Phase
+        a = np.array(super().act(obs, info), dtype=np.float64)
+        self.true_trail.add(np.asarray(info["target_pose"][:2], dtype=np.float64))
+        ground = self.pipe.ground
+        if self.pipe.state.phase in (Phase.TRACK, Phase.PREDICT) and ground is not None and ground.initialized:
+            x, y, _, yaw = info["drone_pose"]
+            a[1] = self.true_trail.lateral(Odometry(x, y, yaw))
+        return a
+
+
 def _guidance():
     from algorithms.planning.planner import GuidanceConfig
     return GuidanceConfig(step_m2=0.15, iterations=2)
@@ -251,6 +276,8 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
     "oavat-trail": ("TRACK / PREDICT keep to the target's own path, follow distance behind it",
                     lambda: _OAVAT(trail=True)),
     "oracle-trail": ("steers on ground truth, keeping to the target's own path", _OracleTrail),
+    "oavat-true-trail": ("diagnosis: TRACK / PREDICT lateral speed from the trail on ground truth",
+                         _OAVATTrueTrail),
     "oavat-true-box": ("diagnosis: planner conditioned on the ground-truth box", lambda: _OAVAT(true_box=True)),
     "oavat-guided": ("planner draws guided off the critic's predicted obstacles while sampling",
                      lambda: _OAVAT(guidance=_guidance())),

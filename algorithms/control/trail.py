@@ -16,7 +16,8 @@ complex_room --episodes 10 --seed S --jobs 2 --failures --json`, S = 1000, 2000,
 7000): on ground truth it is worth a lot, the oracle 161 -> 173 of 180 (`--tracker oracle-trail`;
 `hidden` failures 19 -> 7), but the pipeline with it (`--tracker oavat-trail`) scored 148 against
 155, with more `hidden` failures (20 against 15), so it is off by default (algorithms/README.md,
-twenty-sixth round).
+twenty-sixth round). With the ground truth's trail in place of its own (`--tracker
+oavat-true-trail`, session 27) the pipeline scored 149: the estimate is not what is missing.
 """
 
 from __future__ import annotations

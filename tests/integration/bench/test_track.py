@@ -74,3 +74,13 @@ def test_oracle_trail_flies_sideways_onto_the_target_path_where_the_oracle_does_
     assert all(v == 0.0 for v in lateral["oracle"])
     assert max(abs(v) for v in lateral["oracle-trail"]) > 0.1   # the walker turned: the trail leads sideways
     assert max(abs(v) for v in lateral["oracle-trail"]) <= 1.0 + 1e-9   # TrailConfig.max_lateral_mps
+
+
+def test_true_trail_diagnosis_steers_sideways_in_track_only_from_the_ground_truth():
+    from bench.track import TRACE_COLUMNS, run_episode
+
+    lat, ph = TRACE_COLUMNS.index("v_lateral"), TRACE_COLUMNS.index("phase")
+    trace = run_episode("oavat-true-trail", "complex_room", 0, 3000, 120, trace=True).trace
+    steered = [float(row[lat]) for row in trace if row[ph] in ("track", "predict")]
+    assert max(abs(v) for v in steered) > 0.1            # the walker turned: the true trail leads sideways
+    assert max(abs(v) for v in steered) <= 1.0 + 1e-9    # TrailConfig.max_lateral_mps
