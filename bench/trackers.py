@@ -97,12 +97,18 @@ class _OracleTrail(_Oracle):
         self.trail = TrailFollower(TrailConfig(enabled=True, distance_m=self.policy.d_star))
 
     def act(self, obs, info) -> np.ndarray:
-        from algorithms.tracking.ground import Odometry
         a = self.policy.act(obs, info)
-        self.trail.add(np.asarray(info["target_pose"][:2], dtype=np.float64))
-        x, y, _, yaw = info["drone_pose"]
-        a[1] = self.trail.lateral(Odometry(x, y, yaw))
+        a[1] = _true_trail_lateral(self.trail, info)
         return a
+
+
+def _true_trail_lateral(trail, info: dict) -> float:
+    """Add the ground-truth target position to ``trail`` (a `TrailFollower`); its lateral speed
+    (m/s, + = right) at the true drone pose."""
+    from algorithms.tracking.ground import Odometry
+    trail.add(np.asarray(info["target_pose"][:2], dtype=np.float64))
+    x, y, _, yaw = info["drone_pose"]
+    return trail.lateral(Odometry(x, y, yaw))
 
 
 class _Idle:
@@ -211,14 +217,12 @@ class _OAVATTrueTrail(_OAVAT):
         self.true_trail = TrailFollower(TrailConfig(enabled=True))
 
     def act(self, obs, info) -> np.ndarray:
-        from algorithms.tracking.ground import Odometry
         from algorithms.tracking.state_machine import Phase
         a = np.array(super().act(obs, info), dtype=np.float64)
-        self.true_trail.add(np.asarray(info["target_pose"][:2], dtype=np.float64))
+        lateral = _true_trail_lateral(self.true_trail, info)   # crumbs every step, like oracle-trail
         ground = self.pipe.ground
         if self.pipe.state.phase in (Phase.TRACK, Phase.PREDICT) and ground is not None and ground.initialized:
-            x, y, _, yaw = info["drone_pose"]
-            a[1] = self.true_trail.lateral(Odometry(x, y, yaw))
+            a[1] = lateral
         return a
 
 
