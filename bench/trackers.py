@@ -46,9 +46,9 @@
 
 A configuration whose parts do not exist yet (e.g. no planner checkpoint) is refused with
 `Unavailable`, never approximated. Each tracker is a policy: `reset(world, obs, info)`, then
-`act(obs, info) -> action (4,)`. Only `oracle`, `oracle-trail`, `oavat-true-trail` and `oavat-true-box` read the ground
-truth in `info`; the pipelines read `info["flown"]`, the drone's own measured motion (what a Tello's
-velocity telemetry gives), for their dead reckoning.
+`act(obs, info) -> action (4,)`. Only `oracle`, `oracle-trail`, `oavat-true-trail` and
+`oavat-true-box` read the ground truth in `info`; the pipelines read `info["flown"]`, the drone's own
+measured motion (what a Tello's velocity telemetry gives), for their dead reckoning.
 """
 from __future__ import annotations
 
