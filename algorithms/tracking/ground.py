@@ -22,7 +22,9 @@ module filters *where on the ground* the target is:
   lateral_noise_frac * range``; ``linear`` mode drops the confidence term (the linear-KF ablation).
   While coasting the velocity decays with ``velocity_tau_s`` (people stop and turn), and
   :meth:`GroundTracker.box` projects the prediction back into the image: the predicted box the
-  controller follows and re-detection searches around. The planner is conditioned on a point
+  controller follows and re-detection searches around. A box whose height is not one person's
+  (a fragment, two people merged) can update the bearing alone (``update(bearing_only=True)``,
+  an extended-Kalman step on atan2 of the line of sight). The planner is conditioned on a point
   between the last sighting and that prediction (:meth:`GroundTracker.toward_prediction`; see
   ``PipelineConfig.plan_box_lead``).
 
@@ -236,15 +238,43 @@ class GroundTracker:
         kf.P[2, 2] = kf.P[3, 3] = self.config.init_vel_std ** 2
         self._kf = kf
 
-    def update(self, box_px: np.ndarray, confidence: float, odom: Odometry) -> np.ndarray:
+    def update(self, box_px: np.ndarray, confidence: float, odom: Odometry,
+               bearing_only: bool = False) -> np.ndarray:
         """Fuse one box; returns the measured ground point (2,). A measurement further than
-        ``reinit_distance_m`` from the prediction (a re-acquisition elsewhere) restarts the filter."""
+        ``reinit_distance_m`` from the prediction (a re-acquisition elsewhere) restarts the filter.
+
+        ``bearing_only``: the box's height is not one person's (a fragment, two people merged,
+        its height restored from its width), so only its column is trusted: an extended-Kalman
+        update of the bearing alone (noise: the across-the-line-of-sight std over the range), and
+        the returned point is that line of sight at the prediction's range. Before the filter
+        starts there is no range to keep, and the box's own is used."""
+        drone = np.array([odom.x, odom.y])
         z = self.measure(box_px, odom)
-        r = self._noise(z - np.array([odom.x, odom.y]), confidence)
+        if bearing_only and self._kf is not None:
+            return self._update_bearing(z - drone, confidence, drone)
+        r = self._noise(z - drone, confidence)
         if self._kf is None or np.hypot(*(z - self._kf.x[:2, 0])) > self.config.reinit_distance_m:
             self._start(z, r)
         else:
             self._kf.update(z.reshape(2, 1), R=r)
+        self._seen, self._since_s = z, 0.0
+        return z
+
+    def _update_bearing(self, line_of_sight: np.ndarray, confidence: float, drone: np.ndarray) -> np.ndarray:
+        """The ``bearing_only`` update: (2,) line of sight of the box (m, odometry frame)."""
+        rel = self._kf.x[:2, 0] - drone
+        rng = max(float(np.hypot(*rel)), MIN_RANGE_M)
+        u = line_of_sight / max(float(np.hypot(*line_of_sight)), 1e-6)
+        z = drone + max(float(rel @ u), MIN_RANGE_M) * u     # its line of sight at the prediction's range
+        if np.hypot(*(z - self._kf.x[:2, 0])) > self.config.reinit_distance_m:
+            self._start(z, self._noise(z - drone, confidence))
+        else:
+            cross = self._noise(rel, confidence)              # across-the-line-of-sight variance ...
+            n = np.array([-rel[1], rel[0]]) / rng
+            var = float(n @ cross @ n) / rng ** 2             # ... as a bearing variance (rad^2)
+            h = np.array([[-rel[1] / rng ** 2, rel[0] / rng ** 2, 0.0, 0.0]])
+            innov = math.remainder(math.atan2(u[1], u[0]) - math.atan2(rel[1], rel[0]), 2 * math.pi)
+            self._kf.update(h @ self._kf.x + innov, R=np.array([[var]]), H=h)
         self._seen, self._since_s = z, 0.0
         return z
 

@@ -113,6 +113,32 @@ def test_measurement_noise_is_tight_across_the_line_of_sight_only():
     assert g.velocity[1] > 1.3 and abs(g.velocity[0]) < 0.2
 
 
+def test_a_bearing_only_update_moves_the_target_across_the_line_of_sight_and_keeps_its_range():
+    cam = camera_from_hfov(160, 120, 70.2)
+    f = cam.focal_px
+    g = GroundTracker(cam)
+    odom = Odometry()
+    h3 = f * 1.71 / 3.0                                   # a whole person 3 m ahead, centred
+    g.update(np.array([80.0, 60.0, 0.35 * h3, h3]), 1.0, odom)
+    before = g.position
+    # a fragment 0.3 m to the left at 3 m whose height (from its width) reads 6 m: only its
+    # column counts, the range stays ~3 m
+    frag = np.array([80.0 - f * 0.3 / 3.0, 60.0, 0.35 * h3 / 2, h3 / 2])
+    z = g.update(frag, 1.0, odom, bearing_only=True)
+    assert float(np.hypot(*z)) == pytest.approx(float(np.hypot(*before)), rel=0.02)
+    body = odom.to_body(g.position)
+    assert body[0] == pytest.approx(3.0, abs=0.1)         # the full update would put it near 4 m
+    # as sure of the bearing as of the prior's: half way across, on the fragment's side
+    assert math.atan2(body[1], body[0]) == pytest.approx(0.5 * math.atan2(0.3, 3.0), rel=0.1)
+    full = GroundTracker(cam)
+    full.update(np.array([80.0, 60.0, 0.35 * h3, h3]), 1.0, odom)
+    full.update(frag, 1.0, odom)
+    assert odom.to_body(full.position)[0] > 3.5
+    # before any sighting there is no range to keep: the box's own is used
+    fresh = GroundTracker(cam)
+    assert fresh.update(frag, 1.0, odom, bearing_only=True) == pytest.approx(fresh.measure(frag, odom))
+
+
 def test_config_errors_are_clear():
     with pytest.raises(ValueError, match="lateral_noise_frac"):
         GroundConfig(lateral_noise_frac=-0.1)
