@@ -71,6 +71,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
+WIDE_BOX_RANGES = ("height", "bearing")   # PipelineConfig.wide_box_range
 _DETECT = object()  # OAVATPipeline.step: "run Seg + Desc here" (the default)
 
 Planner = Callable[[np.ndarray, np.ndarray], "np.ndarray | None"]
@@ -149,6 +150,15 @@ class PipelineConfig:
     # kalman.mode "none"; its measurement noise is confidence-aware only in "confidence" mode.
     ground_coast: bool = True
     ground_from_instance: bool = True  # ... measured from the associated instance box when there is one
+    # A box too wide for the learnt aspect has its height restored from its width (amodal_size):
+    # right for legs hidden by a car, wrong for a fragment (a head, an arm) or two people merged,
+    # whose invented range made the drone charge or back off after a re-acquisition. "height":
+    # that restored height gives the range (world-frame filter and controller); "bearing": when it
+    # is more than wide_box_max_scale x off the world-frame prediction's (and the box is not cut by
+    # the image's top or bottom edge), the box only corrects the filter's bearing
+    # (GroundTracker.update bearing_only) and the controller keeps the filter's range.
+    wide_box_range: str = "height"
+    wide_box_max_scale: float = 1.6
     # The planner is conditioned on the box of a person standing plan_box_lead of the way from
     # the last sighting to the world-frame prediction (0: where the target vanished, 1: the
     # prediction itself; the controller, the re-detection and the faced point keep the
@@ -209,6 +219,11 @@ class PipelineConfig:
             raise ValueError(f"PipelineConfig.redetect_max_scale must be >= 1, got {self.redetect_max_scale}")
         if not self.reach_speed_mps > 0:
             raise ValueError(f"PipelineConfig.reach_speed_mps must be > 0 (inf = off), got {self.reach_speed_mps!r}")
+        if self.wide_box_range not in WIDE_BOX_RANGES:
+            raise ValueError(f"PipelineConfig.wide_box_range must be one of {WIDE_BOX_RANGES}, "
+                             f"got {self.wide_box_range!r}")
+        if not self.wide_box_max_scale >= 1.0:
+            raise ValueError(f"PipelineConfig.wide_box_max_scale must be >= 1, got {self.wide_box_max_scale!r}")
         if not 0.0 < self.overlap_iou <= 1.0:
             raise ValueError(f"PipelineConfig.overlap_iou must be in (0, 1], got {self.overlap_iou}")
         if self.kalman.eta_c != self.eta_c:
@@ -572,6 +587,8 @@ class OAVATPipeline:
         self.odometry = Odometry()
         self.ground: GroundTracker | None = None   # made on the first frame (needs the image size)
         self._approach_left: float | None = None   # m still to fly toward the last-seen position (PLAN)
+        self._range_from_ground = False             # this step's box gives a bearing only: the controller
+        #                                             takes the range from the world-frame filter
         self.aspect = config.amodal_aspect_init    # w / h of the target's unoccluded box (see amodal_size)
         self.close_look = CloseLook(config.close_look)
         self.trail = TrailFollower(config.trail)
@@ -589,9 +606,23 @@ class OAVATPipeline:
         tol, a = self.config.amodal_tolerance, self.aspect
         if b[2] < a * b[3] / tol:
             b[2] = a * b[3]
-        elif b[2] > a * b[3] * tol:
+        elif self._too_wide(b):
             b[3] = b[2] / a
         return b
+
+    def _too_wide(self, box: np.ndarray) -> bool:
+        """Whether ``amodal`` restores this box's height from its width."""
+        return self.config.amodal_size and box[2] > self.aspect * box[3] * self.config.amodal_tolerance
+
+    def _bearing_only(self, box: np.ndarray, image_height: int) -> bool:
+        """Whether a ground update from ``box`` keeps the filter's range (see wide_box_range)."""
+        cfg, ground = self.config, self.ground
+        if cfg.wide_box_range != "bearing" or ground is None or not ground.initialized or not self._too_wide(box):
+            return False
+        if box[1] - box[3] / 2 <= 1.0 or box[1] + box[3] / 2 >= image_height - 1.0:
+            return False   # cut by the image's edge: its height is a bound, the width's the better guess
+        ratio = self.amodal(box)[3] / ground.box(self.odometry, self.aspect)[3]
+        return not 1.0 / cfg.wide_box_max_scale <= ratio <= cfg.wide_box_max_scale
 
     def _amodal_features(self, image: np.ndarray, det: Detections) -> tuple[Detections, np.ndarray]:
         """(``det`` with the features of height-truncated, masked candidates replaced by those of
@@ -716,6 +747,7 @@ class OAVATPipeline:
                 self.tracking.kalman.shift(yaw_shift_px)
         events: list[Transition] = []
         box_out, conf, sim, ema = None, 0.0, None, None
+        self._range_from_ground = False
 
         snapped = False
         self.detection.distractors.expire(stamp)
@@ -799,7 +831,8 @@ class OAVATPipeline:
                     # the segmented instance under the tracker box localises the target better
                     # than the correlation filter's box (simulator: range error rms 0.28 vs 0.44 m)
                     zg = det.boxes[j] if (j is not None and cfg.ground_from_instance) else z
-                    ground.update(self.amodal(zg), conf, self.odometry)
+                    self._range_from_ground = self._bearing_only(zg, image_rgb.shape[0])
+                    ground.update(self.amodal(zg), conf, self.odometry, bearing_only=self._range_from_ground)
                     self.trail.add(ground.position)
                 if j is not None:   # gated: enhance only from a segmented instance, never a raw box
                     ema = self.detection.enhance(det.features[j], det, z, j)
@@ -860,7 +893,8 @@ class OAVATPipeline:
                 box_out, sim = cand.box.copy(), float(res.scores[res.index])
                 conf = 1.0
                 if ground is not None:
-                    ground.update(self.amodal(box_out), conf, self.odometry)
+                    self._range_from_ground = self._bearing_only(box_out, image_rgb.shape[0])
+                    ground.update(self.amodal(box_out), conf, self.odometry, bearing_only=self._range_from_ground)
                     self.trail.add(ground.position)
             events += self.state.step(matched=box_out is not None)
             if self.state.phase == Phase.DETECT and phase != Phase.DETECT:
@@ -891,6 +925,10 @@ class OAVATPipeline:
         phase = self.state.phase
         box, predicted, plan_box = self.amodal(box), self.amodal(predicted), self.amodal(plan_box)
         if (phase == Phase.TRACK and box is not None) or (phase == Phase.PREDICT and predicted is not None):
+            if phase == Phase.TRACK and self._range_from_ground:
+                # the box's size is not the target's: follow its bearing at the filter's range
+                h_ground = self.ground.box(self.odometry, self.aspect)[3]
+                box = np.array([box[0], box[1], self.aspect * h_ground, h_ground])
             action = self.controller.act(box if phase == Phase.TRACK else predicted, (w, h), dt)
             if self.ground is not None and self.ground.initialized:
                 action[1] = self.trail.lateral(self.odometry)

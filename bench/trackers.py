@@ -34,6 +34,10 @@
                      path, follow distance behind it, instead of cutting the corners it turns
                      (algorithms/control/trail.py; off by default)
     oracle-trail     the oracle with the same trail following, on the ground-truth positions
+    oavat-bearing    a too-wide box whose height restored from its width is more than 1.6 x off the
+                     world-frame prediction's (a fragment, two people merged) corrects the filter's
+                     bearing only, and the controller keeps the filter's range (PipelineConfig.
+                     wide_box_range "bearing"; session 28: 156 vs 155 of 180, off by default)
     oavat-true-trail  diagnosis, not a tracker: the full pipeline whose TRACK / PREDICT lateral speed
                      is the trail's on the ground-truth positions (oracle-trail's), its other
                      commands its own: what a perfect trail estimate would give the pipeline
@@ -148,7 +152,8 @@ class _OAVAT:
                  plan_box_lead: Optional[float] = None, distractors: bool = True,
                  measured_motion: bool = True, scan_pursuit: bool = True, direct_when_clear: bool = False,
                  guidance: Optional["GuidanceConfig"] = None, close_look: bool = False,
-                 trail: bool = False) -> None:
+                 trail: bool = False, wide_box_range: str = "height") -> None:
+        self.wide_box_range = wide_box_range   # what a too-wide box's restored height is trusted for
         self.close_look = close_look   # back off from a close, half-matching person while lost
         self.trail = trail   # keep to the target's own path (algorithms/control/trail.py)
         self.measured_motion = measured_motion   # dead reckoning from info["flown"], not the commands
@@ -187,7 +192,8 @@ class _OAVAT:
                                   kalman=dataclasses.replace(base.kalman, mode=self.kalman),
                                   distractors=dataclasses.replace(base.distractors, enabled=self.distractors),
                                   close_look=dataclasses.replace(base.close_look, enabled=self.close_look),
-                                  trail=dataclasses.replace(base.trail, enabled=self.trail))
+                                  trail=dataclasses.replace(base.trail, enabled=self.trail),
+                                  wide_box_range=self.wide_box_range)
         if self.plan_box_lead is not None:
             cfg = dataclasses.replace(cfg, plan_box_lead=self.plan_box_lead)
         self.hook = self._planner_factory(world.config.dt) if self._planner_factory else None
@@ -280,6 +286,8 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
     "oavat-trail": ("TRACK / PREDICT keep to the target's own path, follow distance behind it",
                     lambda: _OAVAT(trail=True)),
     "oracle-trail": ("steers on ground truth, keeping to the target's own path", _OracleTrail),
+    "oavat-bearing": ("a too-wide box off the prediction's size corrects the world-frame bearing only",
+                      lambda: _OAVAT(wide_box_range="bearing")),
     "oavat-true-trail": ("diagnosis: TRACK / PREDICT lateral speed from the trail on ground truth",
                          _OAVATTrueTrail),
     "oavat-true-box": ("diagnosis: planner conditioned on the ground-truth box", lambda: _OAVAT(true_box=True)),

@@ -229,3 +229,40 @@ def test_a_target_cut_by_the_image_bottom_is_re_acquired_on_its_whole_box():
     # belong; extended down to the learnt aspect, past the image's edge, the stripes line up
     assert reacquired[True][:5] == ["TRACK"] * 5
     assert "TRACK" not in reacquired[False]
+
+
+def _hidden_then_merged(i, frame, lab, sprite, mask):
+    """The target stands at the centre (frames 0-9), is hidden behind a wall (10-14), then stands
+    beside a look-alike whom the segmenter merges with it into one instance (15 on): a box twice
+    a person's width, whose height restored from that width would put both at half the range."""
+    if 10 <= i < 15:
+        frame[100:230, 120:200] = (120, 110, 100)                  # wall
+        return
+    _paste(frame, lab, sprite, mask, 148)
+    if i >= 15:
+        _paste(frame, lab, sprite, mask, 172)
+
+
+def test_a_merged_box_re_acquires_the_target_without_halving_its_range():
+    frames, labels = _standing_scene(22, 8, _hidden_then_merged)
+    proto = _reference_prototype()
+    got = {}
+    for mode in ("height", "bearing"):
+        cfg = calibrated_config(PipelineConfig(camera_hfov_deg=70.2, wide_box_range=mode), DESC.name)
+        p = OAVATPipeline(cfg, proto, SEG, DESC)
+        for k, (f, lab) in enumerate(zip(frames, labels)):
+            res = p.step(f, 0.1 * k, aux=lab, executed_action=np.zeros(4))
+            if k == 9:
+                before = float(np.hypot(*(p.ground.position - [p.odometry.x, p.odometry.y])))
+        assert res.phase.name == "TRACK" and res.box[2] > 40      # re-acquired on the merged box
+        got[mode] = (float(np.hypot(*(p.ground.position - [p.odometry.x, p.odometry.y]))), res.action[0])
+    # "height": the 48 x 64 px box is read as a person 128 px tall at half the range, and the drone
+    # (approaching the far target at full speed) slows down as if it were near; "bearing": that
+    # height is 2x the prediction's, so only the box's bearing counts and the approach goes on
+    assert got["height"][0] < 0.6 * before
+    assert got["bearing"][0] == pytest.approx(before, rel=0.1)
+    assert got["bearing"][1] == pytest.approx(2.0) and got["height"][1] < 1.5
+    with pytest.raises(ValueError, match="wide_box_range"):
+        PipelineConfig(wide_box_range="width")
+    with pytest.raises(ValueError, match="wide_box_max_scale"):
+        PipelineConfig(wide_box_max_scale=0.5)
