@@ -447,6 +447,12 @@ def _scale_ok(box: np.ndarray, ref: np.ndarray, max_scale: float, larger_ok: boo
     return 1.0 / max_scale <= r and (larger_ok or r <= max_scale)
 
 
+def _cut_top_or_bottom(box: np.ndarray, image_height: int) -> bool:
+    """Whether the [cx, cy, w, h] px box touches the image's top or bottom edge (its height is
+    then only a lower bound)."""
+    return box[1] - box[3] / 2 <= 1.0 or box[1] + box[3] / 2 >= image_height - 1.0
+
+
 def _max_overlap_either(box: np.ndarray, others: np.ndarray) -> float:
     """Largest intersection of ``box`` with one of ``others`` (M, 4) over the smaller of the two
     areas: 1 when either lies inside the other (e.g. a person seen past the one in front)."""
@@ -587,8 +593,6 @@ class OAVATPipeline:
         self.odometry = Odometry()
         self.ground: GroundTracker | None = None   # made on the first frame (needs the image size)
         self._approach_left: float | None = None   # m still to fly toward the last-seen position (PLAN)
-        self._range_from_ground = False             # this step's box gives a bearing only: the controller
-        #                                             takes the range from the world-frame filter
         self.aspect = config.amodal_aspect_init    # w / h of the target's unoccluded box (see amodal_size)
         self.close_look = CloseLook(config.close_look)
         self.trail = TrailFollower(config.trail)
@@ -619,8 +623,8 @@ class OAVATPipeline:
         cfg, ground = self.config, self.ground
         if cfg.wide_box_range != "bearing" or ground is None or not ground.initialized or not self._too_wide(box):
             return False
-        if box[1] - box[3] / 2 <= 1.0 or box[1] + box[3] / 2 >= image_height - 1.0:
-            return False   # cut by the image's edge: its height is a bound, the width's the better guess
+        if _cut_top_or_bottom(box, image_height):
+            return False   # its height is a bound, the width's the better guess
         ratio = self.amodal(box)[3] / ground.box(self.odometry, self.aspect)[3]
         return not 1.0 / cfg.wide_box_max_scale <= ratio <= cfg.wide_box_max_scale
 
@@ -655,8 +659,7 @@ class OAVATPipeline:
     def _reachable(self, ground: GroundTracker, box: np.ndarray) -> bool:
         """The reach gate for one candidate box (its amodal box; cut by the image's top or bottom
         edge, its range is only an upper bound); True before any sighting."""
-        y1, y2 = box[1] - box[3] / 2, box[1] + box[3] / 2
-        cut = self.config.reach_cut_boxes and (y1 <= 1.0 or y2 >= ground.camera.height - 1.0)
+        cut = self.config.reach_cut_boxes and _cut_top_or_bottom(box, ground.camera.height)
         return ground.reachable(self.amodal(box), self.odometry, self.config.reach_speed_mps, cut=cut)
 
     def _learn_aspect(self, det: Detections, j: int, image_size: tuple[int, int]) -> None:
@@ -747,7 +750,7 @@ class OAVATPipeline:
                 self.tracking.kalman.shift(yaw_shift_px)
         events: list[Transition] = []
         box_out, conf, sim, ema = None, 0.0, None, None
-        self._range_from_ground = False
+        bearing_only = False   # this step's box gives a bearing only: the controller keeps the filter's range
 
         snapped = False
         self.detection.distractors.expire(stamp)
@@ -831,8 +834,8 @@ class OAVATPipeline:
                     # the segmented instance under the tracker box localises the target better
                     # than the correlation filter's box (simulator: range error rms 0.28 vs 0.44 m)
                     zg = det.boxes[j] if (j is not None and cfg.ground_from_instance) else z
-                    self._range_from_ground = self._bearing_only(zg, image_rgb.shape[0])
-                    ground.update(self.amodal(zg), conf, self.odometry, bearing_only=self._range_from_ground)
+                    bearing_only = self._bearing_only(zg, image_rgb.shape[0])
+                    ground.update(self.amodal(zg), conf, self.odometry, bearing_only=bearing_only)
                     self.trail.add(ground.position)
                 if j is not None:   # gated: enhance only from a segmented instance, never a raw box
                     ema = self.detection.enhance(det.features[j], det, z, j)
@@ -893,8 +896,8 @@ class OAVATPipeline:
                 box_out, sim = cand.box.copy(), float(res.scores[res.index])
                 conf = 1.0
                 if ground is not None:
-                    self._range_from_ground = self._bearing_only(box_out, image_rgb.shape[0])
-                    ground.update(self.amodal(box_out), conf, self.odometry, bearing_only=self._range_from_ground)
+                    bearing_only = self._bearing_only(box_out, image_rgb.shape[0])
+                    ground.update(self.amodal(box_out), conf, self.odometry, bearing_only=bearing_only)
                     self.trail.add(ground.position)
             events += self.state.step(matched=box_out is not None)
             if self.state.phase == Phase.DETECT and phase != Phase.DETECT:
@@ -912,7 +915,7 @@ class OAVATPipeline:
             self._approach_left = None
         if self.state.phase in (Phase.TRACK, Phase.DETECT):
             self.close_look.reset()
-        action = self._act(image_rgb, box_out, predicted_box, dt, plan_box)
+        action = self._act(image_rgb, box_out, predicted_box, dt, plan_box, bearing_only)
         if box_out is None and self.close_look.box is not None:
             action = self.close_look.back_off(action)
         self._last_action = np.asarray(action, dtype=np.float64).copy()
@@ -920,12 +923,14 @@ class OAVATPipeline:
                           0 if det is None else len(det), snapped, plan_box)
 
     def _act(self, image: np.ndarray, box: np.ndarray | None, predicted: np.ndarray | None,
-             dt: float, plan_box: np.ndarray | None = None) -> np.ndarray:
+             dt: float, plan_box: np.ndarray | None = None, bearing_only: bool = False) -> np.ndarray:
+        """The command for this step; ``bearing_only``: in TRACK, ``box`` gives the target's column
+        only and its range comes from the world-frame filter (see wide_box_range)."""
         h, w = image.shape[:2]
         phase = self.state.phase
         box, predicted, plan_box = self.amodal(box), self.amodal(predicted), self.amodal(plan_box)
         if (phase == Phase.TRACK and box is not None) or (phase == Phase.PREDICT and predicted is not None):
-            if phase == Phase.TRACK and self._range_from_ground:
+            if phase == Phase.TRACK and bearing_only:
                 # the box's size is not the target's: follow its bearing at the filter's range
                 h_ground = self.ground.box(self.odometry, self.aspect)[3]
                 box = np.array([box[0], box[1], self.aspect * h_ground, h_ground])
