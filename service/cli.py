@@ -26,6 +26,8 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("planner", "relabel"): ("bench.planner.relabel:main", "re-plan a data set's expert paths with another expert"),
     ("planner", "train"): ("bench.planner.train:main", "train the diffusion planner"),
     ("planner", "train-freespace"): ("bench.planner.freespace_train:main", "train the planner's free-space critic"),
+    ("planner", "world-frames"): ("bench.planner.world_frames:main",
+                                  "critic frames from the tracking world in random arenas (collect / eval)"),
     ("planner", "eval"): ("bench.planner.eval:main", "evaluate planners on held-out samples"),
     ("planner", "export"): ("bench.planner.export:main", "slim a training checkpoint into the shipped one"),
     ("planner", "replay"): ("bench.planner.replay:main", "re-plan closed-loop plan states with each planner variant"),

@@ -29,7 +29,7 @@ from sim.camera import CameraPose, Intrinsics, bearing_and_range
 from sim.collision import obstacle_array
 from sim.config import WorldConfig
 from sim.drone import DroneLimits, DronePose, step_drone, world_to_command
-from sim.maps import get_map
+from sim.maps import MapSpec, get_map
 from sim.metrics import EpisodeStats, is_terminated, is_truncated, is_visible, next_invisible_streak, step_reward
 from sim.occupancy import OccupancyGrid, rasterize
 from sim.people import (PERSON_RADIUS, SLOT_SCALES, Appearance, colour_keys, height, humanoid_spec, sample_appearances,
@@ -81,11 +81,13 @@ class TrackingWorld:
     """One simulated tracking episode at a time. Not thread-safe; every call blocks until done
     (a step renders one frame, ~3-6 ms at 160x120)."""
 
-    def __init__(self, config: WorldConfig, renderer_factory: Callable[[], Renderer] | None = None) -> None:
+    def __init__(self, config: WorldConfig, renderer_factory: Callable[[], Renderer] | None = None,
+                 spec: MapSpec | None = None) -> None:
         """renderer_factory: makes the rendering backend (called twice: the scene and the one-body
-        client for unoccluded counts); default `PyBulletRenderer`."""
+        client for unoccluded counts); default `PyBulletRenderer`. spec: an arena to use instead
+        of ``config.map_name``'s (e.g. `sim.layouts.random_map`, for training data)."""
         self.config = config
-        self.spec = get_map(config.map_name)
+        self.spec = spec if spec is not None else get_map(config.map_name)
         self.metrics_cfg = config.metrics
         self.intr = Intrinsics(config.image_width, config.image_height, config.fov_diag_deg, config.near, config.far)
         self.limits = DroneLimits(config.max_v_xy, config.max_v_z, config.max_yaw_rate, config.z_min, config.z_max,

@@ -5,7 +5,10 @@ body frame (``body_frame_labels``). Binary cross-entropy, AdamW with cosine deca
 horizontal flips (image mirrored, grid columns reversed: y -> -y), the fixed index-based split of
 ``bench.planner.dataset``. Reports per epoch the validation BCE and IoU of occupied cells at 0.5;
 writes ``best.pt`` (float32), ``history.json`` to ``--out`` and, with ``--export``, a float16 copy
-with the command and log tail in its metadata (the shipped file). Blocking, CPU bound.
+with the command and log tail in its metadata (the shipped file). ``--frames DIR`` adds the train
+split of a world frames folder (``bench.planner.world_frames``: the tracking world's own look, in
+random arenas) to the training samples, reports its val split too and keeps the epoch of the
+lowest mean of the two validation BCEs. Blocking, CPU bound.
 
 CLI: ``python -m bench.planner.freespace_train --data DIR --out DIR [--epochs N] [--export FILE]``.
 """
@@ -68,7 +71,8 @@ def evaluate(net: FreeSpaceNet, images: np.ndarray, labels: np.ndarray, batch: i
 
 
 def train(data: str, out: str, epochs: int = 8, batch_size: int = 64, lr: float = 1e-3, seed: int = 0,
-          threads: int = 1, train_limit: int | None = None, progress: Callable[[str], None] = print) -> dict:
+          threads: int = 1, train_limit: int | None = None, progress: Callable[[str], None] = print,
+          frames: str | None = None) -> dict:
     torch.set_num_threads(threads)
     torch.manual_seed(seed)
     outp = Path(out)
@@ -82,8 +86,19 @@ def train(data: str, out: str, epochs: int = 8, batch_size: int = 64, lr: float 
     if train_limit is not None:
         tr = {k: v[:train_limit] for k, v in tr.items()}
     ytr, yva = make_labels(tr, resolution, radius, cfg), make_labels(va, resolution, radius, cfg)
-    progress(f"freespace: {len(ytr)} train / {len(yva)} val samples, labels in {time.monotonic() - t0:.0f} s, "
-             f"occupied fraction {ytr.mean():.3f}")
+    fva = None
+    if frames:
+        from bench.planner.world_frames import load_frames
+        ftr, fva = load_frames(frames, "train"), load_frames(frames, "val")
+        if train_limit is not None:
+            ftr = (ftr[0][:train_limit], ftr[1][:train_limit])
+        if ftr[1].shape[1:] != ytr.shape[1:]:
+            raise ValueError(f"world frames {frames!r}: labels {ftr[1].shape[1:]}, the critic's grid is {ytr.shape[1:]}")
+        tr = {"image": np.concatenate([tr["image"], ftr[0]])}
+        ytr = np.concatenate([ytr, ftr[1]])
+    progress(f"freespace: {len(ytr)} train / {len(yva)} val samples"
+             + (f" (+ {len(fva[0])} world frames val)" if fva is not None else "")
+             + f", labels in {time.monotonic() - t0:.0f} s, occupied fraction {ytr.mean():.3f}")
     net = FreeSpaceNet(cfg)
     net.train()
     opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
@@ -91,6 +106,8 @@ def train(data: str, out: str, epochs: int = 8, batch_size: int = 64, lr: float 
     total = epochs * steps_per_epoch
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 0.5 * (1 + math.cos(math.pi * min(s, total) / total)))
     history: dict = {"epoch": [], "train_bce": [], "val_bce": [], "val_iou": [], "seconds": []}
+    if fva is not None:
+        history.update(frames_val_bce=[], frames_val_iou=[])
     best = math.inf
     for epoch in range(epochs):
         rng = np.random.default_rng([seed, epoch])
@@ -112,11 +129,17 @@ def train(data: str, out: str, epochs: int = 8, batch_size: int = 64, lr: float 
         for key, val in (("epoch", epoch + 1), ("train_bce", run), ("val_bce", m["bce"]), ("val_iou", m["iou"]),
                          ("seconds", time.monotonic() - t_ep)):
             history[key].append(val)
-        progress(f"epoch {epoch + 1}: val bce {m['bce']:.4f} iou {m['iou']:.3f} ({history['seconds'][-1]:.0f} s)")
-        if m["bce"] < best:
-            best = m["bce"]
-            save_freespace(outp / "best.pt", net, meta={"data": data, "epoch": epoch + 1, "seed": seed,
-                                                        "val_bce": m["bce"], "val_iou": m["iou"]})
+        msg, score, meta = "", m["bce"], {"val_bce": m["bce"], "val_iou": m["iou"]}
+        if fva is not None:
+            fm = evaluate(net, fva[0], fva[1])
+            history["frames_val_bce"].append(fm["bce"])
+            history["frames_val_iou"].append(fm["iou"])
+            msg, score = f", world frames val bce {fm['bce']:.4f} iou {fm['iou']:.3f}", 0.5 * (m["bce"] + fm["bce"])
+            meta.update(frames=frames, frames_val_bce=fm["bce"], frames_val_iou=fm["iou"])
+        progress(f"epoch {epoch + 1}: val bce {m['bce']:.4f} iou {m['iou']:.3f}{msg} ({history['seconds'][-1]:.0f} s)")
+        if score < best:
+            best = score
+            save_freespace(outp / "best.pt", net, meta={"data": data, "epoch": epoch + 1, "seed": seed, **meta})
         (outp / "history.json").write_text(json.dumps(history, indent=1))
     return history
 
@@ -132,6 +155,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--train-limit", type=int, default=None, help="use at most N training samples (smoke runs)")
     ap.add_argument("--export", default=None, help="also write a float16 copy of best.pt here (the shipped file)")
+    ap.add_argument("--frames", default=None,
+                    help="a world frames folder (python -m bench.planner.world_frames collect) to train on as well")
     args = ap.parse_args(argv)
     lines: list[str] = []
 
@@ -140,7 +165,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(msg, flush=True)
 
     train(args.data, args.out, args.epochs, args.batch_size, args.lr, args.seed, args.threads, args.train_limit,
-          progress)
+          progress, frames=args.frames)
     if args.export:
         from algorithms.planning.freespace import load_freespace
         net, meta = load_freespace(Path(args.out) / "best.pt")
