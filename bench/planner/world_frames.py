@@ -2,8 +2,9 @@
 
 Why: the critic (`algorithms.planning.freespace`) was trained on the Planning-20k-style scenes of
 `bench.planner.collect` (boxes in an empty room, their own renderer set-up), and on frames of the
-benchmark maps it is close to blind: IoU of occupied cells 0.08-0.18 there against 0.73 on its own
-test split (`python -m bench.planner.world_frames eval`, session 29). These frames come from
+benchmark maps it is close to blind: IoU of occupied cells in the camera's view 0.09-0.20 there
+against 0.72 on its own test split (``eval --maps``, session 29; retrained with these frames
+0.30-0.76, which did not help the closed loop: algorithms/README.md, twenty-ninth round). These come from
 `sim.TrackingWorld` (its tiling, textures, lighting, people) in arenas drawn by
 `sim.layouts.random_map`, never the benchmark's layouts, with the oracle flying and a random
 yaw wander so that the views are not all centred on a person.
