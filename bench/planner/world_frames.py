@@ -17,7 +17,7 @@ bool (the arena's occupancy inflated by the drone radius, in the drone's body fr
 
 CLI (also ``oavat planner world-frames ...``): ``python -m bench.planner.world_frames collect --out
 DIR [--arenas N] [--jobs J]`` and ``python -m bench.planner.world_frames eval --critic FILE
-[--frames DIR] [--planning DIR] [--maps] [--json]`` (``--json``: one JSON object on the last line).
+[--frames DIR] [--planning DIR] [--maps [--plots DIR]] [--json]`` (``--json``: one JSON object on the last line).
 """
 from __future__ import annotations
 
@@ -200,10 +200,38 @@ def predict(critic: Any, images: np.ndarray, batch: int = 64) -> np.ndarray:
                            for s in range(0, len(images), batch)])
 
 
+def plot_examples(path: str | Path, examples: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]) -> Path:
+    """One row per (title, image (H, W, 3), predicted (rows, cols), label (rows, cols)): the frame,
+    the predicted occupancy and the true one, seen from above (far at the top, left on the left).
+    Blocking (matplotlib, ~0.5 s)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(examples), 3, figsize=(7.5, 2.3 * len(examples)), squeeze=False)
+    for row, (title, image, pred, label) in zip(axes, examples):
+        row[0].imshow(image)
+        row[0].set_title(title, fontsize=8)
+        # rows run along body x (forward), columns along y (left): flip both to look from above
+        for ax, grid, name in ((row[1], pred, "predicted occupancy"), (row[2], label, "true occupancy")):
+            ax.imshow(np.asarray(grid, dtype=float)[::-1, ::-1], vmin=0, vmax=1, cmap="viridis")
+            ax.set_title(name, fontsize=8)
+        for ax in row:
+            ax.set_xticks([])
+            ax.set_yticks([])
+    fig.tight_layout()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=80)
+    plt.close(fig)
+    return out
+
+
 def evaluate(critic_path: str, frames: str | None = None, maps: bool = False, planning: str | None = None,
-             progress: Callable[[str], None] = print) -> dict[str, Any]:
+             progress: Callable[[str], None] = print, plots: str | None = None) -> dict[str, Any]:
     """Scores of one critic checkpoint on the planning data set's test split (``planning``), the
-    world frames' validation split (``frames``) and the benchmark maps' frames (``maps``)."""
+    world frames' validation split (``frames``) and the benchmark maps' frames (``maps``);
+    ``plots``: a folder for ``critic-maps.png`` (one frame of each benchmark map, with ``maps``)."""
     from algorithms.planning.freespace import FreeSpaceCritic
 
     critic = FreeSpaceCritic.load(critic_path)
@@ -222,10 +250,16 @@ def evaluate(critic_path: str, frames: str | None = None, maps: bool = False, pl
         res["frames_val"] = occupancy_scores(predict(critic, img), lab)
         progress(f"world frames val: {res['frames_val']}")
     if maps:
+        examples = []
         for m in BENCHMARK_MAPS:
             img, lab = map_frames(m)
-            res[m] = occupancy_scores(predict(critic, img), lab)
+            pred = predict(critic, img)
+            res[m] = occupancy_scores(pred, lab)
             progress(f"{m}: {res[m]}")
+            k = len(img) // 2
+            examples.append((f"{m}, frame {k} (FOV IoU {res[m]['fov_iou']:.2f})", img[k], pred[k], lab[k]))
+        if plots:
+            res["plot"] = str(plot_examples(Path(plots) / "critic-maps.png", examples))
     return res
 
 
@@ -244,13 +278,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     e.add_argument("--frames", default=None, help="a world frames folder (its val split)")
     e.add_argument("--planning", default=None, help="a planning data set folder (its test split)")
     e.add_argument("--maps", action="store_true", help="also the benchmark maps' frames (seeds 5000-5001)")
+    e.add_argument("--plots", default=None, help="with --maps: a folder for critic-maps.png")
     e.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     if args.cmd == "collect":
         collect(args.out, FramesConfig(arenas=args.arenas, seed=args.seed, steps=args.steps, stride=args.stride),
                 jobs=args.jobs)
         return 0
-    res = evaluate(args.critic, args.frames, args.maps, args.planning)
+    res = evaluate(args.critic, args.frames, args.maps, args.planning, plots=args.plots)
     if args.json:
         print(json.dumps(res))
     return 0

@@ -100,3 +100,11 @@ def test_a_folder_collected_with_another_config_is_refused(tmp_path):
     world_frames.collect(str(tmp_path), world_frames.FramesConfig(arenas=1, steps=5), progress=lambda s: None)
     with pytest.raises(ValueError, match="another config"):
         world_frames.collect(str(tmp_path), world_frames.FramesConfig(arenas=1, steps=6), progress=lambda s: None)
+
+
+def test_the_example_plot_is_written(tmp_path):
+    lab = np.zeros(FreeSpaceConfig().shape, dtype=bool)
+    lab[5:9, 10:20] = True
+    img = np.zeros((120, 160, 3), np.uint8)
+    out = world_frames.plot_examples(tmp_path / "p" / "critic-maps.png", [("a", img, lab * 0.8, lab), ("b", img, lab * 0.1, lab)])
+    assert out.is_file() and out.stat().st_size > 1000
