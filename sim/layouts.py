@@ -9,14 +9,15 @@ the benchmark's look without seeing its layouts. Pure, microseconds.
 
 from __future__ import annotations
 
-import math
+from typing import Callable
 
 import numpy as np
 
 from sim.maps import MapSpec, Obstacle
 
-# kind -> (most of that kind in one arena, footprint sampler (rng) -> half sizes (hx, hy), height m)
-_KINDS: dict[str, tuple[int, object]] = {
+Draw = Callable[[np.random.Generator], tuple[tuple[float, float], float]]
+# kind -> (most of that kind in one arena, sampler: rng -> (half sizes (hx, hy) m, height m))
+_KINDS: dict[str, tuple[int, Draw]] = {
     "building": (3, lambda r: ((r.uniform(1.5, 3.5), r.uniform(1.5, 3.5)), 8.0)),
     "wall": (4, lambda r: (_oriented(r, r.uniform(1.0, 4.0), 0.15), 3.6)),
     "car": (6, lambda r: (_oriented(r, 2.2, 0.9), 1.5)),
@@ -43,11 +44,11 @@ def random_map(rng: np.random.Generator, name: str = "random", n_distractors: in
             continue   # a building would fill a small arena
         for _ in range(int(rng.integers(0, most + 1))):
             (hx, hy), height = draw(rng)
+            if hx >= hx_room - EDGE_M or hy >= hy_room - EDGE_M:
+                continue   # does not fit between the boundary bands
             for _ in range(MAX_TRIES):
-                cx = float(rng.uniform(-hx_room + EDGE_M + hx, hx_room - EDGE_M - hx)) if hx_room - EDGE_M > hx else math.nan
-                cy = float(rng.uniform(-hy_room + EDGE_M + hy, hy_room - EDGE_M - hy)) if hy_room - EDGE_M > hy else math.nan
-                if not (math.isfinite(cx) and math.isfinite(cy)):
-                    break
+                cx = float(rng.uniform(-hx_room + EDGE_M + hx, hx_room - EDGE_M - hx))
+                cy = float(rng.uniform(-hy_room + EDGE_M + hy, hy_room - EDGE_M - hy))
                 if all(abs(cx - o.cx) > hx + o.hx + GAP_M or abs(cy - o.cy) > hy + o.hy + GAP_M for o in placed):
                     placed.append(Obstacle(cx, cy, float(hx), float(hy), float(height), kind))
                     break
