@@ -28,6 +28,8 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("planner", "train-freespace"): ("bench.planner.freespace_train:main", "train the planner's free-space critic"),
     ("planner", "world-frames"): ("bench.planner.world_frames:main",
                                   "critic frames from the tracking world in random arenas (collect / eval)"),
+    ("planner", "world-states"): ("bench.planner.world_states:main",
+                                  "hidden-target plan states from the tracking world in random arenas"),
     ("planner", "eval"): ("bench.planner.eval:main", "evaluate planners on held-out samples"),
     ("planner", "export"): ("bench.planner.export:main", "slim a training checkpoint into the shipped one"),
     ("planner", "replay"): ("bench.planner.replay:main", "re-plan closed-loop plan states with each planner variant"),
