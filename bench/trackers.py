@@ -15,6 +15,9 @@
     oavat-nobox      planner trained without the box condition (same critic)
     oavat-no-critic  the full planner without the free-space critic (plain medoid of the draws,
                      so never direct pursuit: it always plans)
+    oavat-world      the planner pair fine-tuned with hidden-target states the tracking world
+                     renders in random arenas (`oavat planner world-states`; planner-world.pt,
+                     session 30); oavat-world-nobox its no-box ablation (planner-world-nobox.pt)
     oavat-plan-on-prediction  the planner conditioned on the world-frame prediction itself
                      (plan_box_lead 1.0, the paper's choice and session 6's default) rather than
                      on the point halfway back to the last sighting
@@ -135,8 +138,8 @@ class _Fan:
 
 
 def planner_checkpoint(variant: str) -> Path:
-    """Shipped checkpoint of a planner variant ("full", "nobox" or "freespace", the critic);
-    Unavailable if absent."""
+    """Shipped checkpoint of a planner variant ("full", "nobox", "world", "world-nobox" or
+    "freespace", the critic); Unavailable if absent."""
     path = PLANNER_WEIGHTS / {"full": "planner.pt", "freespace": "freespace.pt"}.get(variant, f"planner-{variant}.pt")
     if not path.is_file():
         raise Unavailable(f"planner checkpoint {path.relative_to(REPO)} is not shipped yet "
@@ -269,6 +272,10 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
     "oavat-pid": ("no planner (PID only)", lambda: _OAVAT(planner=None)),
     "oavat-nobox": ("planner without the box condition", lambda: _OAVAT(planner="nobox")),
     "oavat-no-critic": ("planner without the free-space critic", lambda: _OAVAT(critic=False)),
+    "oavat-world": ("planner fine-tuned with hidden-target states of the tracking world (planner-world.pt)",
+                    lambda: _OAVAT(planner="world")),
+    "oavat-world-nobox": ("the no-box planner fine-tuned the same way (planner-world-nobox.pt)",
+                          lambda: _OAVAT(planner="world-nobox")),
     "oavat-plan-on-prediction": ("planner conditioned on the prediction itself (plan_box_lead 1)",
                                  lambda: _OAVAT(plan_box_lead=1.0)),
     "oavat-no-memory": ("without the distractor memory (look-alikes seen beside the target)",

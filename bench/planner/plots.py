@@ -12,7 +12,7 @@ import numpy as np  # noqa: E402
 
 from algorithms.planning.geometry import body_to_world  # noqa: E402
 
-COLOURS = {"expert": "tab:green", "full": "tab:blue", "nobox": "tab:orange", "straight": "tab:red"}
+COLOURS = {"expert": "tab:green", "full": "tab:blue", "nobox": "tab:orange", "straight": "tab:red", "world": "tab:purple"}
 
 
 def draw_paths(ax: "plt.Axes", grid: np.ndarray, origin: np.ndarray, resolution: float, tracker_pose: np.ndarray,

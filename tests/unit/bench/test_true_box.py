@@ -82,3 +82,14 @@ def test_the_close_look_is_off_by_default_and_a_named_configuration():
     for name in ("oavat-pid", "oavat-close-look"):
         run_episode(name, "parking_lot", 0, 1000, 2, on_step=on_step)
     assert seen == {False: False, True: True}
+
+
+def test_the_world_tuned_planners_are_named_configurations_with_their_own_checkpoints():
+    for name, variant, file in (("oavat-world", "world", "planner-world.pt"),
+                                ("oavat-world-nobox", "world-nobox", "planner-world-nobox.pt")):
+        pol = make_tracker(name)
+        assert pol.planner_variant == variant
+        hook = pol._planner_factory(0.1)
+        assert hook.planner.uses_box is (variant == "world") and hook.planner.critic is not None
+        from bench.trackers import planner_checkpoint
+        assert planner_checkpoint(variant).name == file
