@@ -92,21 +92,38 @@ def episode_frames(world: Any, seed: int, cfg: FramesConfig, rng: np.random.Gene
     return {"image": np.stack(images), "label": np.stack(labels), "pose": np.stack(poses)}
 
 
-def _collect_arena(job: tuple[str, int, FramesConfig]) -> tuple[int, int]:
+def run_in_arena(base_seed: int, arena: int, steps: int, fly: Callable[[Any, int, np.random.Generator], Any]) -> Any:
+    """``fly(world, seed, rng)`` in random arena ``arena`` (`sim.layouts.random_map` drawn from
+    ``default_rng([base_seed, arena])``, which then also drives ``fly``): its result, or None when the
+    arena is too crowded for a start pose with a clear view of the target. Blocking."""
     from sim import TrackingWorld, WorldConfig
     from sim.layouts import random_map
 
-    out, arena, cfg = job
-    rng = np.random.default_rng([cfg.seed, arena])
+    rng = np.random.default_rng([base_seed, arena])
     spec = random_map(rng, name=f"random-{arena}")
     seed = int(rng.integers(2 ** 31))
     try:
-        with TrackingWorld(WorldConfig(seed=seed, max_steps=cfg.steps), spec=spec) as world:
-            frames = episode_frames(world, seed, cfg, rng)
+        with TrackingWorld(WorldConfig(seed=seed, max_steps=steps), spec=spec) as world:
+            return fly(world, seed, rng)
     except RuntimeError as e:
         if "no start pose" not in str(e):
             raise
-        return arena, 0   # no start pose with a clear view of the target: a crowded arena, skipped
+        return None
+
+
+def claim_folder(root: Path, manifest: dict[str, Any], what: str) -> None:
+    """Write ``root/manifest.json``, refusing (ValueError) a folder collected with another one."""
+    old = root / "manifest.json"
+    if old.is_file() and json.loads(old.read_text()) != manifest:
+        raise ValueError(f"{what} {str(root)!r} were collected with another config ({old}); use a new folder")
+    old.write_text(json.dumps(manifest, indent=1))
+
+
+def _collect_arena(job: tuple[str, int, FramesConfig]) -> tuple[int, int]:
+    out, arena, cfg = job
+    frames = run_in_arena(cfg.seed, arena, cfg.steps, lambda world, seed, rng: episode_frames(world, seed, cfg, rng))
+    if frames is None:
+        return arena, 0   # a crowded arena, skipped
     path = Path(out) / f"arena_{arena:05d}.npz"
     tmp = path.with_name(path.stem + ".tmp.npz")
     np.savez_compressed(tmp, **frames)
@@ -118,11 +135,7 @@ def collect(out: str, cfg: FramesConfig, jobs: int = 1, progress: Callable[[str]
     """Render ``cfg.arenas`` arenas into ``out`` (resumable: arenas already written are kept)."""
     root = Path(out)
     root.mkdir(parents=True, exist_ok=True)
-    manifest = {"format": FORMAT, "version": VERSION, "config": asdict(cfg)}
-    old = root / "manifest.json"
-    if old.is_file() and json.loads(old.read_text()) != manifest:
-        raise ValueError(f"world frames {out!r} were collected with another config ({old}); use a new folder")
-    old.write_text(json.dumps(manifest, indent=1))
+    claim_folder(root, {"format": FORMAT, "version": VERSION, "config": asdict(cfg)}, "world frames")
     todo = [(out, k, cfg) for k in range(cfg.arenas) if not (root / f"arena_{k:05d}.npz").is_file()]
     t0, frames, done = time.monotonic(), 0, cfg.arenas - len(todo)
     with mp.get_context("fork").Pool(max(1, jobs)) as pool:

@@ -37,6 +37,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from bench.planner.replay import FUTURE_STEPS
+from bench.planner.world_frames import claim_folder, run_in_arena
 
 FORMAT, VERSION = "oavat-world-states", 1
 
@@ -137,22 +138,10 @@ def _empty_marker(root: Path, arena: int) -> Path:
 
 
 def _collect_arena(job: tuple[str, int, StatesConfig]) -> tuple[int, int]:
-    from sim import TrackingWorld, WorldConfig
-    from sim.layouts import random_map
-
     out, arena, cfg = job
-    rng = np.random.default_rng([cfg.seed, arena])
-    spec = random_map(rng, name=f"random-{arena}")
-    seed = int(rng.integers(2 ** 31))
     path = _arena_file(Path(out), arena)
-    try:
-        with TrackingWorld(WorldConfig(seed=seed, max_steps=cfg.steps), spec=spec) as world:
-            states = episode_states(world, seed, cfg, rng)
-    except RuntimeError as e:
-        if "no start pose" not in str(e):
-            raise
-        states = None   # no start pose with a clear view of the target: a crowded arena
-    if states is None:   # a marker outside the split folders, so that a resumed run skips the arena
+    states = run_in_arena(cfg.seed, arena, cfg.steps, lambda world, seed, rng: episode_states(world, seed, cfg, rng))
+    if states is None:   # a crowded arena or no hidden state   # a marker outside the split folders, so that a resumed run skips the arena
         _empty_marker(Path(out), arena).touch()
         return arena, 0
     tmp = path.with_name(path.stem + ".tmp.npz")
@@ -167,11 +156,7 @@ def collect(out: str, cfg: StatesConfig, jobs: int = 1, progress: Callable[[str]
     root = Path(out)
     for split in ("train", "val", "empty"):
         (root / split).mkdir(parents=True, exist_ok=True)
-    manifest = {"format": FORMAT, "version": VERSION, "config": asdict(cfg)}
-    old = root / "manifest.json"
-    if old.is_file() and json.loads(old.read_text()) != manifest:
-        raise ValueError(f"world states {out!r} were collected with another config ({old}); use a new folder")
-    old.write_text(json.dumps(manifest, indent=1))
+    claim_folder(root, {"format": FORMAT, "version": VERSION, "config": asdict(cfg)}, "world states")
     todo = [(out, k, cfg) for k in range(cfg.arenas) 
             if not (_arena_file(root, k).is_file() or _empty_marker(root, k).is_file())]
     t0, states, done = time.monotonic(), 0, cfg.arenas - len(todo)
