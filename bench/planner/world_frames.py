@@ -119,15 +119,19 @@ def claim_folder(root: Path, manifest: dict[str, Any], what: str) -> None:
     old.write_text(json.dumps(manifest, indent=1))
 
 
+def save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """``np.savez_compressed`` through a temporary file, so a reader never sees half of it."""
+    tmp = path.with_name(path.stem + ".tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)
+
+
 def _collect_arena(job: tuple[str, int, FramesConfig]) -> tuple[int, int]:
     out, arena, cfg = job
     frames = run_in_arena(cfg.seed, arena, cfg.steps, lambda world, seed, rng: episode_frames(world, seed, cfg, rng))
     if frames is None:
         return arena, 0   # a crowded arena, skipped
-    path = Path(out) / f"arena_{arena:05d}.npz"
-    tmp = path.with_name(path.stem + ".tmp.npz")
-    np.savez_compressed(tmp, **frames)
-    os.replace(tmp, path)
+    save_npz(Path(out) / f"arena_{arena:05d}.npz", frames)
     return arena, len(frames["image"])
 
 

@@ -27,7 +27,6 @@ import argparse
 import json
 import math
 import multiprocessing as mp
-import os
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -37,7 +36,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from bench.planner.replay import FUTURE_STEPS
-from bench.planner.world_frames import claim_folder, run_in_arena
+from bench.planner.world_frames import claim_folder, run_in_arena, save_npz
 
 FORMAT, VERSION = "oavat-world-states", 1
 
@@ -144,9 +143,7 @@ def _collect_arena(job: tuple[str, int, StatesConfig]) -> tuple[int, int]:
     if states is None:   # a crowded arena or no hidden state   # a marker outside the split folders, so that a resumed run skips the arena
         _empty_marker(Path(out), arena).touch()
         return arena, 0
-    tmp = path.with_name(path.stem + ".tmp.npz")
-    np.savez_compressed(tmp, **states)
-    os.replace(tmp, path)
+    save_npz(path, states)
     return arena, len(states["box"])
 
 
@@ -157,7 +154,7 @@ def collect(out: str, cfg: StatesConfig, jobs: int = 1, progress: Callable[[str]
     for split in ("train", "val", "empty"):
         (root / split).mkdir(parents=True, exist_ok=True)
     claim_folder(root, {"format": FORMAT, "version": VERSION, "config": asdict(cfg)}, "world states")
-    todo = [(out, k, cfg) for k in range(cfg.arenas) 
+    todo = [(out, k, cfg) for k in range(cfg.arenas)
             if not (_arena_file(root, k).is_file() or _empty_marker(root, k).is_file())]
     t0, states, done = time.monotonic(), 0, cfg.arenas - len(todo)
     with mp.get_context("fork").Pool(max(1, jobs)) as pool:
