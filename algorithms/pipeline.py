@@ -60,6 +60,7 @@ from algorithms.perception.segmenter import Segmenter
 from algorithms.planning.recovery import box_turned_by
 from algorithms.tracking.ground import GroundConfig, GroundTracker, Odometry, camera_from_hfov
 from algorithms.tracking.kalman import ConfidenceKalman, KalmanConfig
+from algorithms.tracking.ortrack import ORTrackConfig, ORTrackTracker
 from algorithms.tracking.sot import DCFConfig, DCFTracker
 from algorithms.tracking.state_machine import Phase, StateMachineConfig, Transition, TrackStateMachine
 from algorithms.types import Candidate, iou_matrix, normalize_box, validate_action, validate_image, xywh_to_xyxy
@@ -172,7 +173,8 @@ class PipelineConfig:
     # (algorithms/perception/distractors.py): no re-acquisition, snap, switch or enhancement on them
     distractors: DistractorConfig = field(default_factory=DistractorConfig)
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
-    tracker: DCFConfig = field(default_factory=DCFConfig)
+    # the tracker T: the CPU correlation filter, or ORTrack from a user's checkout (ORTrackConfig)
+    tracker: DCFConfig | ORTrackConfig = field(default_factory=DCFConfig)
     state: StateMachineConfig = field(default_factory=StateMachineConfig)
     follow: FollowConfig = field(default_factory=FollowConfig)
     # lost, a person come within ~2 m (cut by the image's bottom edge) whom the prototype half
@@ -507,11 +509,15 @@ class TrackOutput:
 
 
 class TrackingStage:
-    """Tracker T + confidence-aware Kalman filter. No knowledge of the prototype except
+    """Tracker T (`DCFTracker`, or `ORTrackTracker` for an `ORTrackConfig`) + confidence-aware
+    Kalman filter. No knowledge of the prototype except
     through the ``appearance`` callback given to the tracker."""
 
-    def __init__(self, tracker: DCFConfig | None = None, kalman: KalmanConfig | None = None) -> None:
-        self.tracker = DCFTracker(tracker)
+    def __init__(self, tracker: DCFConfig | ORTrackConfig | None = None, kalman: KalmanConfig | None = None) -> None:
+        if isinstance(tracker, ORTrackConfig):  # loads the user's checkout and weights here
+            self.tracker: DCFTracker | ORTrackTracker = ORTrackTracker(tracker)
+        else:
+            self.tracker = DCFTracker(tracker)
         self.kalman = ConfidenceKalman(kalman)
 
     def acquire(self, image: np.ndarray, box: np.ndarray) -> None:

@@ -65,6 +65,10 @@ fraction, dropped with probability ``--gt-drop``) plus ``--distractors K`` boxes
 wandering elsewhere in the frame; it isolates descriptor/tracker/controller from detection, and
 every output is labelled as such.
 
+**Tracker**: the CPU correlation filter by default; ``--ortrack DIR`` (``--ortrack-model``,
+``--ortrack-weights``) runs the paper's ORTrack from a user's own checkout instead
+(``algorithms/tracking/ortrack.py``).
+
 Output: progress per sequence (stderr), a table (stdout), ``--out DIR`` gets ``results.json``,
 ``<seq>_frames.csv`` and ``<seq>_actions.png`` (Fig. 5 style). ``--json`` prints, as the last line,
 ``{"sequences": {name: {...}}, "average": {"car", "quadrant", "iou", "success", ...}, "config": {...}}``.
@@ -86,6 +90,7 @@ from typing import Any, Optional
 import cv2
 import numpy as np
 
+from algorithms.tracking.ortrack import ORTrackConfig, ORTrackTracker, ORTrackUnavailable
 from bench.evalvideo.data import LAYOUTS, Sequence, SequenceError, expand_inputs, load_sequence
 
 __all__ = ["main", "horizontal_action", "car_frame", "vertical_frame", "forward_frame", "quadrant_id",
@@ -231,6 +236,7 @@ class EvalConfig:
     reference: str | None = None
     yoloe_weights: str | None = None
     classes: tuple[str, ...] = ("person",)
+    ortrack: ORTrackConfig | None = None  # the tracker T: ORTrack from a user's checkout (None: the CPU DCF)
 
     def __post_init__(self) -> None:
         if self.segmenter not in ("ssd", "yoloe", "gt-noisy"):
@@ -327,7 +333,7 @@ def evaluate_sequence(seq: Sequence, cfg: EvalConfig, segmenter: Any, progress=N
     from algorithms.perception.prototype import AmbiguousTargetError, NoTargetError, build_prototype
     from algorithms.pipeline import OAVATPipeline, PipelineConfig
 
-    pcfg = PipelineConfig()
+    pcfg = PipelineConfig() if cfg.ortrack is None else PipelineConfig(tracker=cfg.ortrack)
     descriptor = HSVStripeDescriptor()
     if hasattr(segmenter, "reset"):
         segmenter.reset()
@@ -502,6 +508,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--gt-noise", type=float, default=0.05, help="gt-noisy: box noise sigma (fraction of size)")
     ap.add_argument("--gt-drop", type=float, default=0.0, help="gt-noisy: probability the target is missed")
     ap.add_argument("--distractors", type=int, default=0, help="gt-noisy: number of distractor boxes")
+    ap.add_argument("--ortrack", metavar="DIR", help="track with ORTrack from this checkout instead of the CPU "
+                    "correlation filter (algorithms/tracking/ortrack.py)")
+    ap.add_argument("--ortrack-model", default="deit_tiny_patch16_224", help="experiments/ortrack/<model>.yaml")
+    ap.add_argument("--ortrack-weights", default="", help="ORTrack checkpoint (default: the checkout's own place)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1, help="OpenCV threads (default 1)")
     return ap
@@ -520,7 +530,11 @@ def main(argv: Optional[list[str]] = None) -> int:
                          resize_width=args.resize_width, max_frames=args.max_frames, fps=args.fps, conf=args.conf,
                          gt_noise=args.gt_noise, gt_drop=args.gt_drop, distractors=args.distractors, seed=args.seed,
                          reference=args.reference, yoloe_weights=args.yoloe_weights,
-                         classes=tuple(c.strip() for c in args.classes.split(",") if c.strip()))
+                         classes=tuple(c.strip() for c in args.classes.split(",") if c.strip()),
+                         ortrack=None if not args.ortrack else ORTrackConfig(
+                             args.ortrack, model=args.ortrack_model, checkpoint=args.ortrack_weights))
+        if cfg.ortrack is not None:
+            ORTrackTracker(cfg.ortrack)  # load it once here, so that what is missing is said up front
         if args.reference is not None:
             _read_reference(args.reference)
         inputs = expand_inputs(args.inputs, args.layout)
@@ -531,7 +545,7 @@ def main(argv: Optional[list[str]] = None) -> int:
         if len(set(names)) != len(names):
             raise SequenceError(f"duplicate sequence names: {names}")
         segmenter = make_segmenter(cfg)
-    except (SequenceError, ValueError, FileNotFoundError, ImportError) as exc:
+    except (SequenceError, ValueError, FileNotFoundError, ImportError, ORTrackUnavailable) as exc:
         print(f"oavat eval-video: error: {exc}", file=sys.stderr)
         return 2
 
@@ -565,7 +579,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     config = {"segmenter": cfg.segmenter, "diagnostic": diagnostic, "dead_zone": cfg.dead_zone,
               "size_dead_zone": cfg.size_dead_zone, "resize_width": cfg.resize_width,
               "max_frames": cfg.max_frames, "reference": cfg.reference or "first valid GT crop",
-              "descriptor": "hsv_stripes_v2", "eps": EPS, "conf": cfg.conf}
+              "descriptor": "hsv_stripes_v2", "eps": EPS, "conf": cfg.conf,
+              "tracker": "dcf" if cfg.ortrack is None else f"ortrack:{cfg.ortrack.model}"}
     if diagnostic:
         config.update(gt_noise=cfg.gt_noise, gt_drop=cfg.gt_drop, distractors=cfg.distractors, seed=cfg.seed)
     result = {"sequences": per_seq, "average": avg, "config": config}

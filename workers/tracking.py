@@ -32,6 +32,7 @@ import numpy as np
 from algorithms.perception.prototype import Prototype
 from algorithms.pipeline import Detections as FrameDetections, OAVATPipeline, PipelineConfig, calibrated_config
 from algorithms.tracking.kalman import KalmanConfig
+from algorithms.tracking.ortrack import ORTrackConfig, ORTrackTracker
 from algorithms.tracking.state_machine import StateMachineConfig
 from algorithms.types import Candidate
 from protocol import Detections, FrameDecoder, Keys, MessageDecoder, PrototypeUpdate, TrackState, VelocityCommand
@@ -151,6 +152,11 @@ def _args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--give-up-after", type=int, default=300)
     p.add_argument("--descriptor", default="hsv", choices=["hsv", "dinov3"])
     p.add_argument("--descriptor-weights", default="")
+    p.add_argument("--tracker", default="dcf", choices=["dcf", "ortrack"],
+                   help="the tracker T: the CPU correlation filter, or ORTrack from a checkout")
+    p.add_argument("--ortrack-project", default="", help="--tracker ortrack: the checkout's root")
+    p.add_argument("--ortrack-model", default="deit_tiny_patch16_224", help="experiments/ortrack/<model>.yaml")
+    p.add_argument("--ortrack-weights", default="", help="ORTrack checkpoint (default: the checkout's own place)")
     p.add_argument("--camera-hfov-deg", type=float, default=70.2,
                    help="horizontal FOV for the ego-motion compensation and the world-frame coasting "
                         "(Tello 70.2; 0 = both off)")
@@ -158,9 +164,14 @@ def _args(p: argparse.ArgumentParser) -> None:
 
 def _make(args: argparse.Namespace) -> TrackingLogic:
     base = PipelineConfig()
+    if args.tracker == "ortrack":
+        base = dataclasses.replace(base, tracker=ORTrackConfig(args.ortrack_project, model=args.ortrack_model,
+                                                               checkpoint=args.ortrack_weights))
     cfg = dataclasses.replace(base, eta_c=args.eta_c, camera_hfov_deg=args.camera_hfov_deg,
                               kalman=dataclasses.replace(base.kalman, mode=args.kalman),
                               state=StateMachineConfig(plan_after=args.plan_after, give_up_after=args.give_up_after))
+    if isinstance(cfg.tracker, ORTrackConfig):
+        ORTrackTracker(cfg.tracker)  # loads the checkout and its weights once now: fail at start, clearly
     return TrackingLogic(cfg, args.descriptor, args.descriptor_weights).bind(Keys(args.vehicle))
 
 

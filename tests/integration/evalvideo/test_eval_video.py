@@ -192,6 +192,24 @@ def test_gt_noisy_is_labelled_diagnostic_and_follows_gt(datasets, capsys):
     assert s["car"] >= 0.9 and s["iou"] >= 0.5 and s["phases"]["track"] >= N - 2, s
 
 
+@needs_vtest
+def test_ortrack_from_a_checkout_tracks_the_real_footage(datasets, capsys, tmp_path):
+    """`--ortrack DIR`: the paper's tracker T from a user's checkout (here one the test writes,
+    ORTrack-shaped, tests/ortrack_checkout.py) replaces the correlation filter."""
+    from ortrack_checkout import forgetting_checkouts, write_checkout
+
+    root, _, _ = datasets
+    for _ in forgetting_checkouts():
+        checkout = write_checkout(tmp_path / "ORTrack")
+        res, _ = _run([str(root / "dtb" / "Walker1"), "--segmenter", "gt-noisy", "--ortrack", str(checkout),
+                       "--ortrack-model", "tiny"], capsys)
+        assert res["config"]["tracker"] == "ortrack:tiny"
+        s = res["sequences"]["Walker1"]
+        assert s["iou"] >= 0.5 and s["phases"]["track"] >= N - 2, s
+        assert main([str(root / "dtb" / "Walker1"), "--ortrack", str(checkout), "--ortrack-model", "vit_base"]) == 2
+        assert "experiment file" in capsys.readouterr().err
+
+
 # ----------------------------------------------------------------------------- errors
 
 def test_missing_folder_and_missing_video_gt(tmp_path, capsys):
