@@ -165,9 +165,11 @@ class GroundStation:
             log.warning("hover on stop failed: %s", exc)
         if self.vehicle.flying:
             try:
-                await asyncio.wait_for(asyncio.to_thread(self.vehicle.land), timeout=8.0)
+                await asyncio.wait_for(self._land("service stopping"), timeout=8.0)
             except Exception as exc:
                 log.error("landing on stop failed (%s); vehicle may still be flying", exc)
+            if self.vehicle.flying:
+                log.error("landing on stop failed; vehicle may still be flying")
         for task in list(self._tasks):
             task.cancel()
         await asyncio.gather(*self._tasks, return_exceptions=True)
@@ -230,15 +232,18 @@ class GroundStation:
         self._send(self.merger.command(self.clock()), arrival)
 
     def _send(self, cmd: Command, arrival: Optional[float]) -> None:
+        if self.lifecycle != Lifecycle.RUNNING:
+            return  # stop() hovers and lands by itself; no tracking command may go out meanwhile
         source, action, reason = cmd.source, cmd.action, cmd.reason
         if source == "land" and self.vehicle.flying and not self._landing:
-            self._landing = True
             self._spawn(self._land(reason), "watchdog-land")
-        if not self.vehicle.flying:
+        if self._landing:  # while the drone lands nothing else is commanded
+            source, action, reason = "land", np.zeros(4), "landing"
+        if not self.vehicle.flying or self._landing:
             source, action = ("idle" if source in ("track", "plan") else source), np.zeros(4)
         rc = (0, 0, 0, 0)
         try:
-            if self.vehicle.flying:
+            if self.vehicle.flying and not self._landing:
                 rc = self.vehicle.send_velocity(action)
         except Exception as exc:
             log.error("sending the command failed: %s", exc)
@@ -275,10 +280,13 @@ class GroundStation:
         """Without frames the hot loop does not run: keep commanding (hover, then land) at 10 Hz."""
         while True:
             await asyncio.sleep(0.1)
-            if self.clock() - self._last_command_at > 0.15:
-                self._send(self.merger.command(self.clock()), None)
-            if self.supervisor is not None:
-                self.supervisor.poll()
+            try:  # this loop is the fail-safe: nothing that goes wrong in one round may end it
+                if self.clock() - self._last_command_at > 0.15:
+                    self._send(self.merger.command(self.clock()), None)
+                if self.supervisor is not None:
+                    self.supervisor.poll()
+            except Exception:
+                log.exception("watchdog round failed (the watchdog keeps running)")
 
     # -- Zenoh inputs -------------------------------------------------------------------------------
     def _from_zenoh(self, name: str, handler: Callable[[Any], None]) -> Callable[[zenoh.Sample], None]:
@@ -373,8 +381,11 @@ class GroundStation:
             await self._takeoff()
             return OperatorReply(request_id=rid, ok=self.vehicle.flying, message="flying" if self.vehicle.flying else "take-off failed")
         if op == "land":
-            await self._land("operator")
-            return OperatorReply(request_id=rid, ok=True, message="landed")
+            if not self.vehicle.flying:
+                return OperatorReply(request_id=rid, ok=True, message="not flying")
+            landed = await self._land("operator")
+            return OperatorReply(request_id=rid, ok=landed,
+                                 message="landed" if landed else "landing failed: still flying, hovering (retrying)")
         if op == "estop":
             self.vehicle.emergency()
             self.armed = False
@@ -409,16 +420,31 @@ class GroundStation:
             return
         try:
             await asyncio.to_thread(self.vehicle.takeoff)
-            self._landing = False
         except Exception as exc:
             log.error("take-off failed: %s", exc)
 
-    async def _land(self, reason: str) -> None:
+    async def _land(self, reason: str) -> bool:
+        """Land (blocks a thread for seconds); True once the vehicle confirmed it. While it runs
+        no other command goes out; after a failure the vehicle still flies, so the watchdog,
+        still seeing "land", tries again."""
+        if self._landing:
+            while self._landing:  # another landing is under way: its outcome is ours
+                await asyncio.sleep(0.05)
+            return not self.vehicle.flying
+        self._landing = True
         log.warning("landing: %s", reason)
         try:
             await asyncio.to_thread(self.vehicle.land)
+            return True
         except Exception as exc:
-            log.error("landing failed: %s", exc)
+            log.error("landing failed (%s): still flying, hovering; will retry", exc)
+            try:
+                self.vehicle.send_velocity(np.zeros(4))
+            except Exception:
+                pass
+            return False
+        finally:
+            self._landing = False
 
     # -- telemetry ----------------------------------------------------------------------------------
     @staticmethod

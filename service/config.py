@@ -2,11 +2,14 @@
 
 Each component has one frozen dataclass with its defaults next to it; `__post_init__` names the
 bad field and value. `load_config(path, env, overrides)` builds the whole `ServiceConfig`.
-Environment variables: `OAVAT_<SECTION>__<FIELD>` (e.g. `OAVAT_MERGE__TRACK_TIMEOUT_S=0.3`).
+Environment variables: `OAVAT_<SECTION>__<FIELD>` (e.g. `OAVAT_MERGE__TRACK_TIMEOUT_S=0.3`) and
+`OAVAT_<FIELD>` for top-level fields (`OAVAT_VEHICLE`); other `OAVAT_*` names (`OAVAT_CONFIG`,
+`OAVAT_LOG_LEVEL`, a script's own) are not options and are left alone.
 """
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import tomllib
 from dataclasses import dataclass, field
@@ -17,10 +20,11 @@ from protocol.keys import validate_vehicle
 
 
 def _positive(obj: Any, *names: str) -> None:
+    """Each field must be a finite number > 0 (an infinite timeout would switch a fail-safe off)."""
     for n in names:
         v = getattr(obj, n)
-        if not (isinstance(v, (int, float)) and v > 0):
-            raise ValueError(f"{type(obj).__name__}.{n} must be > 0, got {v!r}")
+        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v < math.inf):
+            raise ValueError(f"{type(obj).__name__}.{n} must be a finite number > 0, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -75,6 +79,9 @@ class MergeConfig:
 
     def __post_init__(self) -> None:
         _positive(self, *[f.name for f in dataclasses.fields(self)])
+        if not self.hover_after_no_video_s < self.land_after_no_video_s:
+            raise ValueError(f"MergeConfig.hover_after_no_video_s ({self.hover_after_no_video_s}) must be < "
+                             f"land_after_no_video_s ({self.land_after_no_video_s}): hover first, then land")
 
 
 @dataclass(frozen=True)
@@ -100,7 +107,13 @@ class WorkersConfig:
     restart_backoff_max_s: float = 10.0
     stop_timeout_s: float = 3.0
     segmenter: str = "auto"  # "auto": sim labels for the sim source, else the CPU default
+    segmenter_weights: str = ""  # yoloe: its weights file; ssd: "graph.pb,graph.pbtxt" ("" = the pip package's)
     descriptor: str = "hsv"
+    descriptor_weights: str = ""  # dinov3: Meta's checkpoint file
+    tracker: str = "dcf"  # the tracker T: "dcf" (CPU correlation filter) | "ortrack" (a user's checkout)
+    ortrack_project: str = ""  # tracker "ortrack": the checkout's root
+    ortrack_model: str = "deit_tiny_patch16_224"  # ... its experiments/ortrack/<model>.yaml
+    ortrack_weights: str = ""  # ... its checkpoint ("" = the checkout's own default place)
     planner_checkpoint: str = ""  # "" = the shipped checkpoint; "straight" = straight-line baseline
 
     def __post_init__(self) -> None:
@@ -109,6 +122,25 @@ class WorkersConfig:
                 raise ValueError(f"workers.enabled: unknown worker {w!r}")
         _positive(self, "frame_width", "silent_timeout_s", "restart_backoff_s",
                   "restart_backoff_max_s", "stop_timeout_s")
+        if self.segmenter not in ("auto", "sim", "ssd", "yoloe"):
+            raise ValueError(f"workers.segmenter must be auto, sim, ssd or yoloe, got {self.segmenter!r}")
+        if self.descriptor not in ("hsv", "dinov3"):
+            raise ValueError(f"workers.descriptor must be hsv or dinov3, got {self.descriptor!r}")
+        if self.tracker not in ("dcf", "ortrack"):
+            raise ValueError(f"workers.tracker must be dcf or ortrack, got {self.tracker!r}")
+        # the weights are local files the user supplies: say so here, not in a worker restarted forever
+        needs = [("segmenter_weights", self.segmenter == "yoloe", "workers.segmenter 'yoloe'"),
+                 ("descriptor_weights", self.descriptor == "dinov3", "workers.descriptor 'dinov3'"),
+                 ("ortrack_project", self.tracker == "ortrack", "workers.tracker 'ortrack'")]
+        for name, needed, what in needs:
+            if needed and not getattr(self, name):
+                raise ValueError(f"{what} needs workers.{name}")
+        for name in ("segmenter_weights", "descriptor_weights", "ortrack_weights"):
+            for path in filter(None, getattr(self, name).split(",")):
+                if not Path(path).expanduser().is_file():
+                    raise FileNotFoundError(f"workers.{name}: file not found: {path}")
+        if self.ortrack_project and not Path(self.ortrack_project).expanduser().is_dir():
+            raise FileNotFoundError(f"workers.ortrack_project: folder not found: {self.ortrack_project}")
 
 
 @dataclass(frozen=True)
@@ -146,6 +178,9 @@ class ServiceConfig:
             raise FileNotFoundError(f"reference_image not found: {self.reference_image}")
 
 
+# OAVAT_* variables that are not options: read by the daemon (log level, --config, the secret)
+_ENV_NOT_OPTIONS = ("OAVAT_LOG_LEVEL", "OAVAT_SECRET", "OAVAT_CONFIG")
+
 _SECTIONS = {"source": SourceConfig, "merge": MergeConfig, "rc": RcConfig,
              "workers": WorkersConfig, "operator": OperatorConfig}
 
@@ -156,12 +191,23 @@ def _coerce(cls: type, name: str, value: Any) -> Any:
         raise ValueError(f"unknown option {cls.__name__}.{name}")
     default = fld.default if fld.default is not dataclasses.MISSING else fld.default_factory()
     if isinstance(value, str):
-        if isinstance(default, bool):
-            return value.strip().lower() in ("1", "true", "yes", "on")
-        if isinstance(default, int):
-            return int(value)
-        if isinstance(default, float):
-            return float(value)
+        text = value.strip()
+        try:
+            if isinstance(default, bool):
+                if text.lower() in ("1", "true", "yes", "on"):
+                    return True
+                if text.lower() in ("0", "false", "no", "off"):
+                    return False
+                raise ValueError("expected true/false, yes/no, on/off or 1/0")
+            if isinstance(default, int):
+                as_float = float(text)
+                if not as_float.is_integer():
+                    raise ValueError("expected a whole number")
+                return int(as_float)
+            if isinstance(default, float):
+                return float(text)
+        except ValueError as exc:
+            raise ValueError(f"option {cls.__name__}.{name}: cannot read {value!r}: {exc}") from None
         if isinstance(default, tuple):
             return tuple(v for v in value.split(",") if v)
     if isinstance(default, tuple) and isinstance(value, list):
@@ -196,10 +242,13 @@ def load_config(path: Optional[str | Path] = None, env: Optional[Mapping[str, st
         with p.open("rb") as fh:
             _merge(raw, ServiceConfig, tomllib.load(fh))
     env = os.environ if env is None else env
+    top_level = {f.name for f in dataclasses.fields(ServiceConfig)} - set(_SECTIONS)
     for name, value in env.items():
-        if not name.startswith("OAVAT_") or name in ("OAVAT_LOG_LEVEL", "OAVAT_SECRET"):
+        if not name.startswith("OAVAT_") or name in _ENV_NOT_OPTIONS:
             continue
         dotted = name[len("OAVAT_"):].lower().replace("__", ".")
+        if "." not in dotted and dotted not in top_level:
+            continue  # another OAVAT_* variable (a tool's, a script's), not a config option
         _apply_dotted(raw, dotted, value)
     if "OAVAT_SECRET" in env:
         raw.setdefault("operator", {})["secret"] = env["OAVAT_SECRET"]

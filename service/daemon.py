@@ -39,10 +39,18 @@ class Assembly:
 def worker_commands(cfg: ServiceConfig, segmenter: str) -> dict[str, list[str]]:
     """argv of each enabled worker, connected to the service's own endpoints."""
     bus_args = BusConfig(mode="client", connect=cfg.listen or cfg.connect, config_file=cfg.zenoh_config).to_args()
+    w = cfg.workers
+    descriptor = ["--descriptor", w.descriptor] + (["--descriptor-weights", w.descriptor_weights]
+                                                   if w.descriptor_weights else [])
+    tracker = [] if w.tracker == "dcf" else ["--tracker", w.tracker, "--ortrack-project", w.ortrack_project,
+                                             "--ortrack-model", w.ortrack_model] + (
+        ["--ortrack-weights", w.ortrack_weights] if w.ortrack_weights else [])
     extra = {
-        "detection": ["--segmenter", segmenter, "--descriptor", cfg.workers.descriptor],
-        "tracking": [],
-        "planner": ["--checkpoint", cfg.workers.planner_checkpoint] if cfg.workers.planner_checkpoint else [],
+        # the tracking worker describes the tracker's box with the detection worker's descriptor
+        "detection": ["--segmenter", segmenter] + (["--segmenter-weights", w.segmenter_weights]
+                                                   if w.segmenter_weights else []) + descriptor,
+        "tracking": descriptor + tracker,
+        "planner": ["--checkpoint", w.planner_checkpoint] if w.planner_checkpoint else [],
     }
     return {name: worker_command(f"workers.{name}", cfg.vehicle, bus_args, extra[name])
             for name in cfg.workers.enabled}
@@ -119,8 +127,10 @@ async def serve(cfg: ServiceConfig, seconds: Optional[float] = None) -> int:
         else:
             await st.wait_stopped()
     finally:
-        await asyncio.to_thread(asm.stop_source)
+        # the station first: it hovers and lands while the source still carries the link (a
+        # Tello's source ends the djitellopy session, landing with no hover before it)
         await st.stop()
+        await asyncio.to_thread(asm.stop_source)
     return 0
 
 

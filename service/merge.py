@@ -18,6 +18,7 @@ speed limits and slew-limited with the measured dt.
 """
 from __future__ import annotations
 
+import logging
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Optional, Protocol
@@ -30,6 +31,8 @@ from algorithms.planning.recovery import LookScan, box_turned_by, target_ground_
 from algorithms.types import normalize_box
 from protocol import PlannedPath, TrackState
 from service.config import MergeConfig
+
+log = logging.getLogger(__name__)
 
 
 class BoxController(Protocol):
@@ -125,12 +128,24 @@ class CommandMerger:
     def on_frame(self, seq: int, arrival: float) -> None:
         self.frames.add(seq, arrival)
 
+    def _newer(self, frame_seq: int, held: Optional[int]) -> bool:
+        """A result for ``frame_seq`` replaces the one held for frame ``held``: it is about a frame
+        this service sent (never one from the future: a worker's leftover from an earlier run would
+        shadow every real result) and newer, or the held one's frame is forgotten (stale anyway)."""
+        if frame_seq > self.frames.last_seq:
+            return False
+        return held is None or frame_seq >= held or self.frames.arrival(held) is None
+
     def on_track(self, state: TrackState) -> None:
-        if self.track is None or state.frame_seq >= self.track.frame_seq:
+        if state.frame_width <= 0 or state.frame_height <= 0:
+            log.warning("track state for frame %d ignored: frame size %dx%d", state.frame_seq,
+                        state.frame_width, state.frame_height)
+            return
+        if self._newer(state.frame_seq, None if self.track is None else self.track.frame_seq):
             self.track = state
 
     def on_plan(self, path: PlannedPath) -> None:
-        if self.plan is None or path.frame_seq >= self.plan.frame_seq:
+        if self._newer(path.frame_seq, None if self.plan is None else self.plan.frame_seq):
             self.plan = path
 
     def on_motion(self, motion: Optional[np.ndarray]) -> None:
@@ -220,7 +235,16 @@ class CommandMerger:
         """The command for this instant (monotonic seconds). Non-blocking."""
         dt = 0.0 if self._last_time is None else max(0.0, now - self._last_time)
         self._last_time = now
-        action, source, reason, frame_seq = self._decide(now, dt)
+        try:
+            action, source, reason, frame_seq = self._decide(now, dt)
+        except Exception as exc:  # a malformed result must not take the fail-safes with it
+            log.error("merge failed on the current results (dropped): %s: %s", type(exc).__name__, exc)
+            self.track, self.plan = None, None
+            self.controller.reset()
+            last = self.frames.last_arrival
+            no_video = last is None or now - last > self.cfg.land_after_no_video_s
+            action, source = np.zeros(4), ("land" if no_video else "hover")
+            reason, frame_seq = f"merge failed: {type(exc).__name__}", self.frames.last_seq
         action = np.asarray(action, dtype=np.float64)
         if not np.all(np.isfinite(action)):
             action, source, reason = np.zeros(4), "hover", "non-finite action refused"

@@ -11,15 +11,32 @@ reason: unreadable file, no candidate of the category, several equally likely ca
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
+import cv2
 import numpy as np
 
 from algorithms.perception.prototype import AmbiguousTargetError, NoTargetError, build_prototype
-from algorithms.perception.segmenter import GivenTarget
+from algorithms.perception.segmenter import Segmenter
+from algorithms.types import Candidate
 from workers.components import DESCRIPTORS, decode_reference, make_descriptor, make_segmenter
+
+
+class _EachImageItsTarget:
+    """The segmenter `build_prototype` sees: an image that comes with its cut-out (``aux``, a
+    Candidate) is its own target; the others go to the real segmenter (none when every image
+    names its target, or when --box does for the first)."""
+
+    def __init__(self, segmenter: Optional[Segmenter]) -> None:
+        self.segmenter = segmenter
+
+    def segment(self, image_rgb: np.ndarray, aux: Any = None) -> list[Candidate]:
+        if isinstance(aux, Candidate):
+            return [aux]
+        return [] if self.segmenter is None else self.segmenter.segment(image_rgb)
 
 
 def main(argv: Optional[list[str]] = None) -> int:
@@ -51,31 +68,44 @@ def main(argv: Optional[list[str]] = None) -> int:
         except ValueError as exc:
             print(f"oavat prototype: {path}: {exc}", file=sys.stderr)
             return 2
-    descriptor = make_descriptor(args.descriptor, args.descriptor_weights)
-    needs_segmenter = box is None and any(t is None for _, t in refs)
+    if box is not None and refs[0][1] is not None:
+        print(f"oavat prototype: {args.images[0]} is a cut-out (its alpha is the target): --box would "
+              "name the target a second time; give one or the other", file=sys.stderr)
+        return 2
+    try:
+        descriptor = make_descriptor(args.descriptor, args.descriptor_weights)
+    except (ValueError, OSError, ImportError, RuntimeError) as exc:
+        print(f"oavat prototype: descriptor {args.descriptor!r} unavailable: {exc}", file=sys.stderr)
+        return 2
+    # a segmenter only for the images that do not name their target (no cut-out; the first: no --box)
+    needs_segmenter = (box is None and refs[0][1] is None) or any(t is None for _, t in refs[1:])
     try:
         segmenter = make_segmenter(args.segmenter, args.segmenter_weights) if needs_segmenter else None
-    except (ValueError, FileNotFoundError, ImportError) as exc:
+    except (ValueError, OSError, ImportError, RuntimeError, cv2.error) as exc:
         print(f"oavat prototype: segmenter {args.segmenter!r} unavailable: {exc}\n"
-              "  (give --box cx,cy,w,h, or a cut-out PNG whose alpha is the target)", file=sys.stderr)
+              "  (give --box cx,cy,w,h, or cut-out PNGs whose alpha is the target)", file=sys.stderr)
         return 2
     rgb0, cut0 = refs[0]
-    extra = [(rgb, None) for rgb, _ in refs[1:]]
-
-    def extra_views(_ref):
-        return extra
+    extra = list(refs[1:])  # (image, its own cut-out or None): each view keeps its own mask
 
     try:
-        seg0 = GivenTarget(cut0) if cut0 is not None else segmenter
-        proto = build_prototype(rgb0, seg0, descriptor, box=box if cut0 is None else None,
-                                augment=not args.no_augment, extra_views=extra_views if extra else None)
+        proto = build_prototype(rgb0, _EachImageItsTarget(segmenter), descriptor, box=box, aux=cut0,
+                                augment=not args.no_augment, extra_views=(lambda _ref: extra) if extra else None)
     except (AmbiguousTargetError, NoTargetError) as exc:  # the image is fine, the target is not clear
         print(f"oavat prototype: {args.images[0]}: {exc}", file=sys.stderr)
         return 3
     except ValueError as exc:
         print(f"oavat prototype: {exc}", file=sys.stderr)
         return 2
-    proto.save(args.output)
-    print(f"wrote {args.output}: {proto.descriptor_name}, {proto.dim}-D, "
+    out = args.output if args.output.suffix == ".npz" else args.output.with_name(args.output.name + ".npz")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(out.name + ".part.npz")
+        proto.save(tmp)
+        os.replace(tmp, out)
+    except OSError as exc:
+        print(f"oavat prototype: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {out}: {proto.descriptor_name}, {proto.dim}-D, "
           f"{proto.metadata.get('n_aug', 0)} augmented views, target box {proto.metadata.get('ref_box')}")
     return 0

@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
@@ -49,14 +50,19 @@ def reference_cutout(world) -> bytes:
     return png.tobytes()
 
 
+TRACE_STEPS = 36_000   # ~20 min at 30 FPS of positions kept; a daemon runs for hours
+TRACE_FRAMES = 64      # frames kept (the first ones: the demo's strip)
+
+
 @dataclass
 class SimTrace:
-    """What happened, for summaries and plots (world frame m)."""
+    """What happened, for summaries and plots (world frame m): the last `TRACE_STEPS` steps and
+    the first `TRACE_FRAMES` kept frames, so that a long-running daemon does not grow."""
 
-    drone: list[tuple[float, float]] = field(default_factory=list)
-    target: list[tuple[float, float]] = field(default_factory=list)
-    visible: list[bool] = field(default_factory=list)
-    rewards: list[float] = field(default_factory=list)
+    drone: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=TRACE_STEPS))
+    target: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=TRACE_STEPS))
+    visible: deque[bool] = field(default_factory=lambda: deque(maxlen=TRACE_STEPS))
+    rewards: deque[float] = field(default_factory=lambda: deque(maxlen=TRACE_STEPS))
     collisions: int = 0
     frames: list[np.ndarray] = field(default_factory=list)
 
@@ -136,7 +142,8 @@ class SimDrone:
             tr.visible.append(bool(info["visible"]))
             tr.rewards.append(float(reward))
             tr.collisions = int(info.get("collisions", tr.collisions))
-            if self.keep_frames_every and self.steps % self.keep_frames_every == 0:
+            if (self.keep_frames_every and self.steps % self.keep_frames_every == 0
+                    and len(tr.frames) < TRACE_FRAMES):
                 tr.frames.append(obs.rgb.copy())
             self.obs, self.info = obs, info
             on_frame(obs.rgb, time.monotonic(), obs.labels)

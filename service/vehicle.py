@@ -119,10 +119,10 @@ class TelloVehicle:
         self.flying = True
 
     def land(self) -> None:
-        try:
-            self.tello.land()
-        finally:
-            self.flying = False
+        """Blocks until the drone answers (djitellopy retries); raises if it never confirms, and
+        then `flying` stays True, so the caller keeps hovering and tries again."""
+        self.tello.land()
+        self.flying = False
 
     def emergency(self) -> None:
         try:

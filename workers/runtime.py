@@ -14,6 +14,7 @@ import argparse
 import logging
 import os
 import signal
+import sys
 import threading
 import time
 from collections import deque
@@ -23,7 +24,7 @@ from typing import Any, Callable, Optional, Protocol
 import zenoh
 
 from protocol import Health, Keys, encode
-from protocol.bus import BusConfig, add_bus_args, bus_from_args, open_session
+from protocol.bus import BusConfig, BusUnavailable, add_bus_args, bus_from_args, open_session
 
 log = logging.getLogger(__name__)
 
@@ -87,10 +88,13 @@ class WorkerRuntime:
     """
 
     def __init__(self, logic: WorkerLogic, vehicle: str, bus: BusConfig,
-                 health_period_s: float = 1.0, clock: Callable[[], float] = time.monotonic) -> None:
+                 health_period_s: float = 1.0, clock: Callable[[], float] = time.monotonic,
+                 connect_timeout_s: float = 0.0) -> None:
+        """``connect_timeout_s``: keep trying to reach the router for this long at start (s)."""
         self.logic = logic
         self.keys = Keys(vehicle)
         self.bus = bus
+        self.connect_timeout_s = connect_timeout_s
         self.health_period_s = health_period_s
         self.clock = clock
         self._stop = threading.Event()
@@ -171,7 +175,7 @@ class WorkerRuntime:
         for name, inp in inputs.items():
             if inp.policy == "fifo":
                 self._queues[name] = deque(maxlen=inp.depth)
-        session = open_session(self.bus)
+        session = open_session(self.bus, retry_s=self.connect_timeout_s)
         try:
             token = session.liveliness().declare_token(self.keys.alive(self.logic.name))
             subs = [session.declare_subscriber(inp.key, self._callback(name, inp))
@@ -238,7 +242,13 @@ def worker_main(make_logic: Callable[[argparse.Namespace], WorkerLogic],
         add_args(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(process)d %(name)s %(levelname)s %(message)s")
-    runtime = WorkerRuntime(make_logic(args), args.vehicle, bus_from_args(args))
+    try:
+        logic = make_logic(args)  # loads models and weights: what is missing is said here, once
+    except (ValueError, OSError, RuntimeError, ImportError) as exc:
+        logging.getLogger(__name__).error("cannot start: %s: %s", type(exc).__name__, exc)
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 2
+    runtime = WorkerRuntime(logic, args.vehicle, bus_from_args(args), connect_timeout_s=args.connect_timeout)
 
     def on_signal(signum, _frame):  # second signal: default action (hard kill)
         signal.signal(signum, signal.SIG_DFL)
@@ -246,5 +256,9 @@ def worker_main(make_logic: Callable[[argparse.Namespace], WorkerLogic],
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    runtime.run()
+    try:
+        runtime.run()
+    except BusUnavailable as exc:
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 2
     return 0

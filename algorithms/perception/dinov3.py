@@ -248,7 +248,11 @@ def load_dinov3(path: str | Path, device: str = "cpu", norm_eps: float = 1e-5) -
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"DINOv3 checkpoint not found: {p} (download e.g. dinov3_vits16_pretrain_lvd1689m-*.pth from Meta)")
-    sd = torch.load(p, map_location="cpu", weights_only=True)
+    try:
+        sd = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as exc:  # not a torch file, truncated, or pickled code we refuse to run
+        raise ValueError(f"DINOv3 checkpoint {p} cannot be read as a torch state dict: "
+                         f"{type(exc).__name__}: {str(exc).splitlines()[0]}") from exc
     for wrapper in ("teacher", "model", "state_dict"):
         if isinstance(sd, dict) and wrapper in sd and isinstance(sd[wrapper], dict):
             sd = sd[wrapper]

@@ -19,10 +19,43 @@ def test_layering_file_env_overrides(tmp_path):
     ({"source.kind": "webcam"}, "source.kind"),
     ({"vehicle": "Bad/Name"}, "vehicle"),
     ({"merge.nonsense": 1}, "nonsense"),
+    ({"merge.land_after_no_video_s": "inf"}, "finite"),              # would switch the fail-safe off
+    ({"merge.hover_after_no_video_s": 5.0}, "hover first, then land"),
+    ({"merge.track_timeout_s": "abc"}, "MergeConfig.track_timeout_s: cannot read 'abc'"),
+    ({"source.port": "11111.5"}, "SourceConfig.port: .*whole number"),
+    ({"auto_arm": "ture"}, "ServiceConfig.auto_arm: .*true/false"),
+    ({"workers.descriptor": "dinov3"}, "needs workers.descriptor_weights"),
+    ({"workers.segmenter": "yoloe"}, "needs workers.segmenter_weights"),
+    ({"workers.tracker": "ortrack"}, "needs workers.ortrack_project"),
+    ({"workers.tracker": "siamrpn"}, "workers.tracker"),
 ])
 def test_bad_values_name_the_field(bad, match):
     with pytest.raises(ValueError, match=match):
         load_config(env={}, overrides=bad)
+
+
+def test_oavat_variables_that_are_not_options_are_left_alone(tmp_path):
+    # OAVAT_CONFIG is read by oavat-serve itself (the systemd unit sets it); a script's own
+    # OAVAT_* variable is none of ours either
+    cfg = load_config(env={"OAVAT_CONFIG": "/etc/oavat/oavat.toml", "OAVAT_DINOV3_WEIGHTS": "x.pth",
+                           "OAVAT_LOG_LEVEL": "DEBUG", "OAVAT_VEHICLE": "bravo", "OAVAT_MERGE__SLEW_V": "2"})
+    assert cfg.vehicle == "bravo" and cfg.merge.slew_v == 2.0
+    with pytest.raises(ValueError, match="unknown option MergeConfig.slew"):
+        load_config(env={"OAVAT_MERGE__SLEW": "2"})
+
+
+def test_worker_weights_must_exist_and_reach_the_workers(tmp_path):
+    from service.daemon import worker_commands
+
+    with pytest.raises(FileNotFoundError, match="descriptor_weights: file not found"):
+        load_config(env={}, overrides={"workers.descriptor": "dinov3", "workers.descriptor_weights": "/no/such.pth"})
+    w = tmp_path / "dinov3.pth"
+    w.write_bytes(b"x")
+    cfg = load_config(env={}, overrides={"workers.descriptor": "dinov3", "workers.descriptor_weights": str(w)})
+    argv = worker_commands(cfg, "ssd")
+    for name in ("detection", "tracking"):  # the tracker's appearance term needs the same descriptor
+        joined = " ".join(argv[name])
+        assert f"--descriptor dinov3 --descriptor-weights {w}" in joined, joined
 
 
 def test_missing_config_file(tmp_path):

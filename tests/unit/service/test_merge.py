@@ -170,6 +170,7 @@ def test_the_merge_sweeps_the_look_at_point_like_the_lock_step_hook():
     yaw = {}
     for amp in (35.0, 0.0):
         m = CommandMerger(MergeConfig(), FollowController(), PathFollower(), scan=LookScan(amp))
+        m.on_frame(1, 1 / 35)
         m.on_plan(PlannedPath(plan_id=2, waypoints=[(0.05, 0.0)], look_at=(3.0, 0.0), frame_seq=1))  # ahead
         yaw[amp] = []
         for k in range(1, 71):                                          # 2 s of 35 FPS frames, all in PLAN
@@ -218,6 +219,7 @@ def test_the_look_scan_sweeps_a_direct_pursuit_once_the_plan_phase_is_a_second_o
     yaw = {}
     for on in (False, True):
         m = CommandMerger(MergeConfig(), FollowController(), StraightFollower(), scan=LookScan(), scan_pursuit=on)
+        m.on_frame(1, 1 / 30.0)   # a result is always about a frame already sent
         m.on_plan(PlannedPath(plan_id=1, status="direct", reason="line clear", frame_seq=1))
         yaw[on] = []
         for i in range(1, 60):   # 30 Hz for ~2 s, the prediction straight ahead
@@ -229,3 +231,50 @@ def test_the_look_scan_sweeps_a_direct_pursuit_once_the_plan_phase_is_a_second_o
             yaw[on].append(c.action[3])
     assert np.allclose(yaw[False], 0.0, atol=1e-6) and np.allclose(yaw[True][:25], 0.0, atol=1e-6)   # the 1 s delay
     assert min(yaw[True][40:]) < -0.2   # 1.6 s: the scan at +35 deg (left): turning left (yaw_rate + = clockwise)
+
+
+def test_a_result_about_a_frame_not_yet_sent_is_refused():
+    # a leftover of an earlier run (or a bogus one) would otherwise shadow every real result
+    m = _merger()
+    m.on_frame(10, 0.0)
+    m.on_track(_state(10 ** 9))
+    assert m.track is None
+    m.on_plan(PlannedPath(plan_id=1, status="active", frame_seq=10 ** 9))
+    assert m.plan is None
+    m.on_track(_state(10))
+    m.on_frame(11, 0.03)
+    assert m.command(0.04).source == "track"
+
+
+def test_a_fresh_result_replaces_one_whose_frame_is_forgotten():
+    m = CommandMerger(MergeConfig(), FollowController())
+    m.frames.capacity = 4
+    m.on_frame(50, 0.0)
+    m.on_track(_state(50))
+    for seq in range(1, 5):  # the frame clock forgets frame 50 (e.g. numbering restarted)
+        m.on_frame(seq, 0.01 * seq)
+    m.on_track(_state(4))
+    assert m.track.frame_seq == 4
+
+
+def test_a_track_state_with_no_frame_size_is_ignored():
+    m = _merger()
+    m.on_frame(1, 0.0)
+    m.on_track(TrackState(phase="track", frame_width=0, frame_height=0, box=(1.0, 1.0, 2.0, 2.0), frame_seq=1))
+    assert m.track is None
+
+
+def test_a_result_that_breaks_the_merge_is_dropped_and_the_no_video_rule_still_holds():
+    class Raising:
+        def reset(self):
+            pass
+
+        def act(self, box, size, dt):
+            raise ValueError("bad box")
+
+    m = CommandMerger(MergeConfig(), Raising())
+    m.on_frame(1, 0.0)
+    m.on_track(_state(1))
+    c = m.command(0.01)
+    assert c.source == "hover" and "merge failed" in c.reason and m.track is None
+    assert m.command(3.5).source == "land"

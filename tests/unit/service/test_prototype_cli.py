@@ -24,3 +24,49 @@ def test_cutout_no_target_and_garbage(tmp_path, capsys):
     assert main([str(tmp_path / "bad.png"), "-o", str(tmp_path / "b.npz")]) == 2
     assert "could not be decoded" in capsys.readouterr().err
     assert main([str(tmp_path / "missing.png"), "-o", str(tmp_path / "m.npz")]) == 2
+
+
+def _cutout(path, size, rect, colour):
+    img = np.zeros((*size, 4), np.uint8)
+    y0, y1, x0, x1 = rect
+    img[y0:y1, x0:x1, :3] = colour
+    img[y0:y1, x0:x1, 3] = 255
+    cv2.imwrite(str(path), img)
+
+
+def test_each_image_keeps_its_own_cutout(tmp_path, capsys):
+    from algorithms.perception.descriptor import HSVStripeDescriptor
+    from algorithms.perception.prototype import aggregate_prototype, flip_candidate
+    from workers.components import decode_reference
+
+    _cutout(tmp_path / "a.png", (128, 64), (14, 114, 18, 46), (40, 40, 200))
+    _cutout(tmp_path / "b.png", (120, 90), (20, 110, 30, 70), (200, 60, 40))   # another size and place
+    assert main([str(tmp_path / "a.png"), str(tmp_path / "b.png"), "-o", str(tmp_path / "ab")]) == 0
+    assert "wrote " + str(tmp_path / "ab.npz") in capsys.readouterr().out    # the file that was written
+    got = Prototype.load(tmp_path / "ab.npz").vector
+    # Eq. 3 by hand, each view described on its own mask
+    d = HSVStripeDescriptor()
+    feats = []
+    for name in ("a.png", "b.png"):
+        rgb, cut = decode_reference((tmp_path / name).read_bytes())
+        feats.append(d.describe(rgb, [cut])[0])
+        for ax in ("h", "v"):
+            fi, fc = flip_candidate(rgb, cut, ax)
+            feats.append(d.describe(fi, [fc])[0])
+    want = aggregate_prototype(feats[0], np.stack(feats[1:]))
+    np.testing.assert_allclose(got, want, atol=1e-5)
+    # a box for a cut-out names the target twice: refused; a missing output folder is made
+    assert main([str(tmp_path / "a.png"), "--box", "5,5,4,4", "-o", str(tmp_path / "x.npz")]) == 2
+    assert "--box" in capsys.readouterr().err
+    assert main([str(tmp_path / "a.png"), "-o", str(tmp_path / "new" / "dir" / "t.npz")]) == 0
+    assert (tmp_path / "new" / "dir" / "t.npz").is_file()
+
+
+def test_missing_or_corrupt_descriptor_weights_are_clear_errors(tmp_path, capsys):
+    _cutout(tmp_path / "a.png", (128, 64), (14, 114, 18, 46), (40, 40, 200))
+    assert main([str(tmp_path / "a.png"), "--descriptor", "dinov3", "-o", str(tmp_path / "t.npz")]) == 2
+    assert "descriptor 'dinov3' unavailable" in capsys.readouterr().err
+    (tmp_path / "w.pth").write_text("not a checkpoint")
+    assert main([str(tmp_path / "a.png"), "--descriptor", "dinov3", "--descriptor-weights", str(tmp_path / "w.pth"),
+                 "-o", str(tmp_path / "t.npz")]) == 2
+    assert "descriptor 'dinov3' unavailable" in capsys.readouterr().err
