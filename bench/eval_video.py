@@ -72,7 +72,8 @@ every output is labelled as such.
 Output: progress per sequence (stderr), a table (stdout), ``--out DIR`` gets ``results.json``,
 ``<seq>_frames.csv`` and ``<seq>_actions.png`` (Fig. 5 style). ``--json`` prints, as the last line,
 ``{"sequences": {name: {...}}, "average": {"car", "quadrant", "iou", "success", ...}, "config": {...}}``.
-Exit status 2 with ``oavat eval-video: error: ...`` on bad input.
+Exit status 2 with ``oavat eval-video: error: ...`` on bad input; a sequence that cannot be
+evaluated is named under ``"errors"`` (the others are still evaluated and written), exit status 2.
 """
 from __future__ import annotations
 
@@ -331,10 +332,12 @@ def evaluate_sequence(seq: Sequence, cfg: EvalConfig, segmenter: Any, progress=N
     """Run the pipeline passively over ``seq`` (blocking; the segmenter dominates the cost)."""
     from algorithms.perception.descriptor import HSVStripeDescriptor
     from algorithms.perception.prototype import AmbiguousTargetError, NoTargetError, build_prototype
-    from algorithms.pipeline import OAVATPipeline, PipelineConfig
+    from algorithms.pipeline import OAVATPipeline, PipelineConfig, calibrated_config
 
-    pcfg = PipelineConfig() if cfg.ortrack is None else PipelineConfig(tracker=cfg.ortrack)
     descriptor = HSVStripeDescriptor()
+    # the thresholds the service and the closed-loop benchmark run with for this descriptor
+    pcfg = calibrated_config(PipelineConfig() if cfg.ortrack is None else PipelineConfig(tracker=cfg.ortrack),
+                             descriptor.name)
     if hasattr(segmenter, "reset"):
         segmenter.reset()
     first = int(np.argmax(seq.valid)) if cfg.reference is None else 0
@@ -369,6 +372,8 @@ def evaluate_sequence(seq: Sequence, cfg: EvalConfig, segmenter: Any, progress=N
                 ref_desc += " (whole image: no candidate found in it)"
             except AmbiguousTargetError as exc:
                 raise SequenceError(f"--reference {cfg.reference}: {exc}; crop the image to the target") from exc
+            except ValueError as exc:  # e.g. a ground-truth box that lies outside the frame
+                raise SequenceError(f"{seq.name}: cannot build the prototype on frame {i} ({ref_desc}): {exc}") from exc
             pipeline = OAVATPipeline(pcfg, proto, segmenter, descriptor)
             res = SequenceResult(seq.name, seq.layout, size, reference=ref_desc)
         r = pipeline.step(img, i / (cfg.fps or seq.fps), aux=(gt if valid else None) if gt_aux else None)
@@ -555,16 +560,22 @@ def main(argv: Optional[list[str]] = None) -> int:
                  "candidate; these numbers do not measure detection ***")
     out = Path(args.out) if args.out else None
     if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            print(f"oavat eval-video: error: cannot create --out {out}: {exc.strerror or exc}", file=sys.stderr)
+            return 2
     per_seq: dict[str, dict[str, Any]] = {}
+    errors: dict[str, str] = {}
     for k, seq in enumerate(seqs, 1):
         progress(f"[{k}/{len(seqs)}] {seq.name} ({seq.layout}, {len(seq)} frames, "
                  f"{int(seq.valid.sum())} valid GT)")
         try:
             res = evaluate_sequence(seq, cfg, segmenter, progress)
-        except SequenceError as exc:
+        except SequenceError as exc:  # this sequence is lost, not the ones already evaluated
             print(f"oavat eval-video: error: {exc}", file=sys.stderr)
-            return 2
+            errors[seq.name] = str(exc)
+            continue
         s = res.summary()
         per_seq[seq.name] = s
         progress(f"  done in {s['seconds']:.1f} s ({s['fps']} frames/s): CAR {_fmt(s['car'])}%  "
@@ -583,14 +594,17 @@ def main(argv: Optional[list[str]] = None) -> int:
               "tracker": "dcf" if cfg.ortrack is None else f"ortrack:{cfg.ortrack.model}"}
     if diagnostic:
         config.update(gt_noise=cfg.gt_noise, gt_drop=cfg.gt_drop, distractors=cfg.distractors, seed=cfg.seed)
-    result = {"sequences": per_seq, "average": avg, "config": config}
-    print(format_table(per_seq, avg, diagnostic))
+    result: dict[str, Any] = {"sequences": per_seq, "average": avg, "config": config}
+    if errors:
+        result["errors"] = errors  # sequence name -> why it could not be evaluated (exit status 2)
+    if per_seq:
+        print(format_table(per_seq, avg, diagnostic))
     if out is not None:
         (out / "results.json").write_text(json.dumps(result, indent=2))
         print(f"wrote {out}/results.json, *_frames.csv, *_actions.png")
     if args.json:
         print(json.dumps(result))
-    return 0
+    return 2 if errors else 0
 
 
 def _representative_frame(seq: Sequence, res: SequenceResult, cfg: EvalConfig) -> np.ndarray | None:

@@ -75,15 +75,22 @@ class Prototype:
     def load(cls, path: str | Path, expect_descriptor: str | None = None) -> "Prototype":
         """Read a file written by :meth:`save` (``allow_pickle=False``).
 
-        ValueError if keys are missing, ``dim`` disagrees with the vector, or the
-        descriptor differs from ``expect_descriptor``.
+        ValueError if the file is not one (empty, truncated, another format), keys are missing,
+        ``dim`` disagrees with the vector, or the descriptor differs from ``expect_descriptor``;
+        FileNotFoundError if there is none.
         """
-        with np.load(Path(path), allow_pickle=False) as z:
-            for key in ("vector", "descriptor_name", "dim", "metadata"):
-                if key not in z:
-                    raise ValueError(f"prototype file {path} lacks key {key!r}")
-            vec, name, dim = z["vector"], str(z["descriptor_name"]), int(z["dim"])
-            meta = json.loads(str(z["metadata"]))
+        try:
+            with np.load(Path(path), allow_pickle=False) as z:
+                missing = [k for k in ("vector", "descriptor_name", "dim", "metadata") if k not in z]
+                if not missing:
+                    vec, name, dim = z["vector"], str(z["descriptor_name"]), int(z["dim"])
+                    meta = json.loads(str(z["metadata"]))
+        except FileNotFoundError:
+            raise
+        except Exception as exc:  # empty, truncated, not an npz, a non-scalar dim, bad JSON
+            raise ValueError(f"prototype file {path} cannot be read: {type(exc).__name__}: {exc}") from exc
+        if missing:
+            raise ValueError(f"prototype file {path} lacks key {missing[0]!r}")
         if vec.shape != (dim,):
             raise ValueError(f"prototype file {path}: vector shape {vec.shape} != dim {dim}")
         if expect_descriptor is not None and name != expect_descriptor:

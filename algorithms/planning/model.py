@@ -271,7 +271,9 @@ class TrajectoryDiffusion(nn.Module):
         """
         if draws < 1:
             raise ValueError(f"draws must be >= 1, got {draws}")
-        steps = num_steps or self.config.num_inference_steps
+        steps = self.config.num_inference_steps if num_steps is None else int(num_steps)
+        if steps < 1:
+            raise ValueError(f"num_steps must be >= 1, got {steps}")
         cond = self.encode(images, boxes)
         if draws > 1:
             cond = cond.repeat_interleave(draws, dim=0)

@@ -145,7 +145,7 @@ class DiffusionPlanner:
         self.fast_cpu = bool(fast_cpu) and _is_cpu(device)
         self._sampler = fast_cpu_copy(self.model) if self.fast_cpu else self.model
         self.device = device
-        self.num_steps = int(num_steps or model.config.num_inference_steps)
+        self.num_steps = int(model.config.num_inference_steps if num_steps is None else num_steps)
         if not 1 <= self.num_steps <= model.config.num_train_timesteps:
             raise ValueError(f"num_steps must be in [1, {model.config.num_train_timesteps}], got {self.num_steps}")
         if samples < 1:

@@ -228,12 +228,40 @@ def _write_shard(args: tuple[int, int, int, CollectConfig, str]) -> tuple[int, i
     return k, count, stats, time.monotonic() - t0
 
 
-def _shard_ok(path: str, count: int) -> bool:
+def _shard_ok(path: str, start: int, count: int) -> bool:
+    """The shard holds exactly the samples start .. start + count - 1 (else it is rebuilt)."""
     try:
         with np.load(path, allow_pickle=False) as z:
-            return int(z["index"].shape[0]) == count
+            index = z["index"]
+            return int(index.shape[0]) == count and int(index[0]) == start and int(index[-1]) == start + count - 1
     except Exception:  # unreadable or partial: rebuild
         return False
+
+
+CLAIM = "collect-config.json"
+
+
+def _claim(out: FsPath, cfg: "CollectConfig") -> None:
+    """Record the configuration before the first shard is written; a folder begun with another
+    one is refused (ValueError): its shards would be kept under a manifest that misdescribes them.
+    The number of samples (each is a function of its index and the seed), of workers and the
+    shard layout may change: shards are checked one by one."""
+    free = ("workers", "shard_size", "samples")
+    mine = {k: v for k, v in json.loads(json.dumps(asdict(cfg))).items() if k not in free}
+    claim, manifest = out / CLAIM, out / "manifest.json"
+    if claim.is_file():
+        theirs = json.loads(claim.read_text()).get("config", {})
+    elif manifest.is_file():  # a folder finished before the claim existed
+        theirs = {k: v for k, v in json.loads(manifest.read_text()).get("config", {}).items() if k not in free}
+    elif any(out.glob("shard_*.npz")):
+        raise ValueError(f"{out} holds shards but neither {CLAIM} nor manifest.json: use a new --out")
+    else:
+        theirs = mine
+    if theirs != mine:
+        changed = sorted(k for k in set(theirs) | set(mine) if theirs.get(k) != mine.get(k))
+        raise ValueError(f"{out} was collected with another configuration (differs in {', '.join(changed)}): "
+                         "use a new --out, or the same options to resume")
+    claim.write_text(json.dumps({"format": FORMAT, "version": VERSION, "config": mine}, indent=1))
 
 
 def _bar(done: int, total: int, width: int = 30) -> str:
@@ -256,11 +284,12 @@ def collect(cfg: CollectConfig, out_dir: str | os.PathLike[str], progress: Calla
     out = FsPath(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     shard_size = min(cfg.shard_size, max(1, math.ceil(cfg.samples / cfg.workers)))
+    _claim(out, cfg)
     jobs, shards = [], []
     for k, start in enumerate(range(0, cfg.samples, shard_size)):
         count = min(shard_size, cfg.samples - start)
         shards.append({"file": _shard_name(k), "start": start, "count": count})
-        if not _shard_ok(str(out / _shard_name(k)), count):
+        if not _shard_ok(str(out / _shard_name(k)), start, count):
             jobs.append((k, start, count, cfg, str(out)))
     total_stats: dict[str, int] = {}
     done = cfg.samples - sum(j[2] for j in jobs)
@@ -347,7 +376,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         print(f"oavat planner collect: {exc}", file=sys.stderr)
         return 2
-    collect(cfg, args.out)
+    try:
+        collect(cfg, args.out)
+    except ValueError as exc:  # a folder collected with another configuration
+        print(f"oavat planner collect: error: {exc}", file=sys.stderr)
+        return 2
     return 0
 
 

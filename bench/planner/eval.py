@@ -240,9 +240,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    res = evaluate(args.data, args.full, args.nobox, args.split, args.limit, args.ddim_steps, args.seed, args.threads,
-                   args.plots, render=args.render, samples=args.samples, critic=args.critic,
-                   sight_select=args.sight_select, guidance=args.guidance)
+    try:
+        res = evaluate(args.data, args.full, args.nobox, args.split, args.limit, args.ddim_steps, args.seed,
+                       args.threads, args.plots, render=args.render, samples=args.samples, critic=args.critic,
+                       sight_select=args.sight_select, guidance=args.guidance)
+    except (ValueError, OSError) as exc:  # DatasetError, CheckpointError, a missing file or folder
+        print(f"oavat planner eval: error: {exc}", file=sys.stderr)
+        return 2
     for name in ("full", "nobox", "straight", "expert"):
         r = res[name]
         if r is None:

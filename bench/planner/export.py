@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -44,7 +45,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     p.add_argument("--command", default="", help="the command that trained SRC (recorded)")
     p.add_argument("--log", type=Path, default=None, help="training log (its tail is recorded)")
     a = p.parse_args(argv)
-    export(a.src, a.dst, a.command, a.log)
+    try:
+        export(a.src, a.dst, a.command, a.log)
+    except (ValueError, OSError) as exc:  # CheckpointError: missing, corrupt or not ours
+        print(f"oavat planner export: error: {exc}", file=sys.stderr)
+        return 2
     print(f"wrote {a.dst} ({a.dst.stat().st_size / 1e6:.1f} MB)")
     return 0
 

@@ -28,17 +28,18 @@ from typing import Any, Sequence
 import numpy as np
 
 WEIGHTS = Path(__file__).resolve().parents[2] / "algorithms" / "planning" / "weights"
-FIRST_INDEX = 19_000  # the shipped data set's test split starts here; inputs are held out from training
+FIRST_INDEX = 19_001  # test-split samples (index % 20 == 1: held out from training) from here on
 
 
 def make_inputs(n: int, first_index: int = FIRST_INDEX) -> list[tuple[np.ndarray, np.ndarray]]:
-    """n (image (120, 160, 3) uint8, box (4,) normalized) planning inputs from the collector."""
+    """n (image (120, 160, 3) uint8, box (4,) normalized) planning inputs from the collector: the
+    samples ``first_index``, ``first_index + 20``, ... (every 20th index is in the same split)."""
     from bench.planner.collect import CollectConfig, make_sample
 
     cfg = CollectConfig()
     out = []
     for i in range(n):
-        s = make_sample(first_index + i, cfg)
+        s = make_sample(first_index + 20 * i, cfg)
         out.append((s["image"], s["box"].astype(np.float64)))
     return out
 

@@ -300,7 +300,12 @@ def train(cfg: TrainConfig, progress: Callable[[str], None] = print) -> dict[str
     if cfg.resume and last.exists():
         blob = read_checkpoint(last)
         ts = blob["train_state"]
-        model.load_state_dict(ts["raw_model"])
+        try:
+            model.load_state_dict(ts["raw_model"])
+        except RuntimeError as exc:  # another architecture (e.g. --nobox against a box model's run)
+            raise ValueError(f"--resume: {last} holds a model of another shape than this run's "
+                             f"({blob.get('config_json', '')[:200]}...): {str(exc).splitlines()[0]}; "
+                             "resume with the same options or use another --out") from exc
         opt.load_state_dict(ts["optimizer"])
         sched.load_state_dict(ts["lr_scheduler"])
         ema.load_state_dict(ts["ema"])

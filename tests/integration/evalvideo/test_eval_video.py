@@ -257,6 +257,24 @@ def test_unreadable_frame_and_all_invalid_gt(tmp_path, capsys):
     assert "no valid ground-truth box" in capsys.readouterr().err
 
 
+def test_a_bad_sequence_loses_only_itself(tmp_path, capsys):
+    good = _tiny_dtb(tmp_path / "good", 4, 4)
+    bad = _tiny_dtb(tmp_path / "bad", 4, 4, bad_frame=2).rename(tmp_path / "bad" / "Broken")
+    outside = _tiny_dtb(tmp_path / "out", 3, 3).rename(tmp_path / "out" / "Outside")
+    (outside / "groundtruth_rect.txt").write_text("500,500,20,40\n10,10,20,30\n10,10,20,30\n")  # off the frame
+    res_dir = tmp_path / "res"
+    rc = main([str(good), str(bad), str(outside), "--segmenter", "gt-noisy", "--out", str(res_dir), "--json"])
+    cap = capsys.readouterr()
+    assert rc == 2
+    res = json.loads(cap.out.strip().splitlines()[-1])
+    assert list(res["sequences"]) == ["Tiny"] and set(res["errors"]) == {"Broken", "Outside"}
+    assert "unreadable frame 2" in res["errors"]["Broken"]
+    assert "cannot build the prototype on frame 0" in res["errors"]["Outside"]
+    assert json.loads((res_dir / "results.json").read_text())["sequences"]["Tiny"]["frames"] == 4
+    assert main([str(good), "--segmenter", "gt-noisy", "--out", "/proc/no/such"]) == 2
+    assert "cannot create --out" in capsys.readouterr().err
+
+
 def test_yoloe_without_weights_is_a_clear_error(tmp_path, capsys):
     seq = _tiny_dtb(tmp_path, 3, 3)
     assert main([str(seq), "--segmenter", "yoloe"]) == 2

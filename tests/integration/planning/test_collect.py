@@ -135,3 +135,19 @@ def test_long_wall_samples_are_built_of_long_thin_walls():
     a, b = make_sample(short, half), make_sample(short, CollectConfig(samples=42, seed=5))
     np.testing.assert_array_equal(a["image"], b["image"])
     assert not bool(a["long_wall"])
+
+
+def test_a_folder_collected_with_another_config_is_refused(tmp_path, capsys):
+    from bench.planner.collect import main
+
+    assert main(["--out", str(tmp_path), "--samples", "2", "--workers", "1", "--shard-size", "1"]) == 0
+    capsys.readouterr()
+    # resuming with another seed or horizon would keep shards the new manifest misdescribes
+    assert main(["--out", str(tmp_path), "--samples", "2", "--workers", "1", "--seed", "7", "--horizon", "4"]) == 2
+    err = capsys.readouterr().err
+    assert "another configuration" in err and "horizon" in err and "seed" in err
+    assert read_manifest(tmp_path)["horizon"] == 8
+    # more samples with the same options: the first two shards are kept, one more is built
+    assert main(["--out", str(tmp_path), "--samples", "3", "--workers", "1", "--shard-size", "1"]) == 0
+    assert "1 to build" in capsys.readouterr().out
+    assert read_manifest(tmp_path)["samples"] == 3

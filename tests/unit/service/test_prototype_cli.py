@@ -70,3 +70,18 @@ def test_missing_or_corrupt_descriptor_weights_are_clear_errors(tmp_path, capsys
     assert main([str(tmp_path / "a.png"), "--descriptor", "dinov3", "--descriptor-weights", str(tmp_path / "w.pth"),
                  "-o", str(tmp_path / "t.npz")]) == 2
     assert "descriptor 'dinov3' unavailable" in capsys.readouterr().err
+
+
+def test_a_prototype_file_that_is_not_one_is_a_value_error(tmp_path):
+    import pytest
+
+    (tmp_path / "empty.npz").write_bytes(b"")
+    (tmp_path / "text.npz").write_text("hello")
+    for name in ("empty.npz", "text.npz"):
+        with pytest.raises(ValueError, match="cannot be read"):
+            Prototype.load(tmp_path / name)
+    np.savez(tmp_path / "partial.npz", vector=np.ones(3, np.float32))
+    with pytest.raises(ValueError, match="lacks key 'descriptor_name'"):
+        Prototype.load(tmp_path / "partial.npz")
+    with pytest.raises(FileNotFoundError):
+        Prototype.load(tmp_path / "none.npz")
