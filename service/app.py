@@ -319,6 +319,10 @@ class GroundStation:
         log.info("worker %s %s", name, "is alive" if alive else "went away")
         if self.supervisor is not None:
             self.supervisor.on_alive(name, alive)
+        elif alive:
+            # remote workers (nothing supervised here): a detection worker that (re)appears gets
+            # the target again, as a supervised one does when it is restarted
+            self._on_worker_started(name)
 
     def _on_worker_started(self, name: str) -> None:
         """A (re)started detection worker gets the current target again (the configured one

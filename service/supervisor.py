@@ -1,7 +1,9 @@
 """Starts the worker processes, watches them, restarts the dead or silent ones with backoff.
 
-A worker is *dead* when its process exited (or its liveliness token vanished), *silent* when no
-health report came for `silent_timeout_s` (after a start-up grace period), e.g. a frozen step.
+A worker is *dead* when its process exited, *silent* when no health report came for
+`silent_timeout_s` (after a start-up grace period), e.g. a frozen step or a lost Zenoh session
+(its liveliness token is recorded in `alive_token` for status only: a token that flaps while a
+session reconnects is no reason to kill a worker that still reports).
 Either way it is killed (SIGKILL if SIGTERM is ignored) and restarted after a backoff that
 doubles up to `restart_backoff_max_s`, reset once the worker has been healthy for a while.
 `poll(now)` is synchronous and cheap; the service calls it a few times a second.

@@ -27,7 +27,7 @@ from algorithms.types import Candidate
 from protocol import (CandidateMsg, CategoryLabels, Detections, FrameDecoder, Keys, MessageDecoder,
                       PrototypeUpdate, TrackState)
 from workers.components import decode_reference, make_descriptor, make_segmenter
-from workers.runtime import Input, Output, worker_main
+from workers.runtime import FrameNumbering, Input, Output, worker_main
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +58,7 @@ class DetectionLogic:
         self._last_ema_frame = -1
         self._last_proto_pub = -1e9
         self._seq = 0
+        self._numbering = FrameNumbering()
 
     def inputs(self, keys: Keys) -> dict[str, Input]:
         ins = {"frame": Input(keys.frame, FrameDecoder()),
@@ -117,6 +118,10 @@ class DetectionLogic:
         if frame is None:
             return []
         header, pixels = frame
+        if self._numbering.restarted(header.frame_seq):  # the service restarted: new frame numbers
+            self._frames.clear()
+            self._dets.clear()
+            self._last_ema_frame = -1
         self._remember(self._frames, header.frame_seq, pixels)
         aux = None
         if self.segmenter_name == "sim":

@@ -26,7 +26,7 @@ from algorithms.planning.planner import DiffusionPlanner, GuidanceConfig, Straig
 from algorithms.planning.recovery import PlanSchedule, direct_line_clear, target_ground_point
 from algorithms.types import normalize_box
 from protocol import FrameDecoder, Keys, MessageDecoder, PlannedPath, TrackState
-from workers.runtime import Input, Output, worker_main
+from workers.runtime import FrameNumbering, Input, Output, worker_main
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +72,7 @@ class PlannerLogic:
         self._in_loss = False
         self._last_frame = -1
         self._seq = 0
+        self._numbering = FrameNumbering()
         self._key = ""
 
     def bind(self, keys: Keys) -> "PlannerLogic":
@@ -97,6 +98,10 @@ class PlannerLogic:
         frame = latest.get("frame")
         if frame is not None:
             header, pixels = frame
+            if self._numbering.restarted(header.frame_seq):  # the service restarted: new frame numbers
+                self.frames.clear()
+                self._last_frame, self._in_loss = -1, False
+                self.schedule.reset()
             self.frames[header.frame_seq] = pixels
             while len(self.frames) > self.history:
                 self.frames.popitem(last=False)

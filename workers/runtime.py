@@ -71,6 +71,20 @@ class WorkerLogic(Protocol):
     # def on_query(self, name: str, payload: bytes, now: float) -> tuple[bool, bytes, list[Output]]: ...
 
 
+class FrameNumbering:
+    """Spots a restarted service: its frame numbers (``frame_seq``) start again from 1, so a
+    worker that outlived it (a remote one) must forget what it remembers by frame number."""
+
+    def __init__(self) -> None:
+        self.last = -1
+
+    def restarted(self, frame_seq: int) -> bool:
+        """True when ``frame_seq`` is lower than the last one seen (frames arrive in order)."""
+        back = frame_seq < self.last
+        self.last = frame_seq
+        return back
+
+
 @dataclass
 class _Stats:
     steps: int = 0

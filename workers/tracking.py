@@ -37,7 +37,7 @@ from algorithms.tracking.state_machine import StateMachineConfig
 from algorithms.types import Candidate
 from protocol import Detections, FrameDecoder, Keys, MessageDecoder, PrototypeUpdate, TrackState, VelocityCommand
 from workers.components import make_descriptor
-from workers.runtime import Input, Output, worker_main
+from workers.runtime import FrameNumbering, Input, Output, worker_main
 
 
 class _NoSegmenter:
@@ -74,6 +74,8 @@ class TrackingLogic:
         self._used_det = -1
         self._seq = 0
         self._key_state = ""
+        self._prototype: Optional[Prototype] = None
+        self._numbering = FrameNumbering()
 
     def bind(self, keys: Keys) -> "TrackingLogic":
         self._key_state = keys.track_state
@@ -93,9 +95,11 @@ class TrackingLogic:
             # a new target (or we were restarted): start over on the detection worker's prototype
             proto = Prototype(vec, msg.descriptor or self.descriptor.name, {"version": msg.version})
             self.pipeline = OAVATPipeline(self.config, proto, _NoSegmenter(), self.descriptor)
-            self._version, self._used_det = msg.version, -1
+            self._version, self._used_det, self._prototype = msg.version, -1, proto
         else:
             self.pipeline.detection.updater.set_vector(vec)
+            assert self._prototype is not None
+            self._prototype = Prototype(vec, self._prototype.descriptor_name, self._prototype.metadata)
         return []
 
     def step(self, trigger: Any, latest: dict[str, Any], now: float) -> list[Output]:
@@ -103,13 +107,17 @@ class TrackingLogic:
         header, pixels = trigger
         seq = header.frame_seq
         h, w = pixels.shape[:2]
+        if self._numbering.restarted(seq) and self.pipeline is not None and self._prototype is not None:
+            # the service restarted (new frame numbers, maybe a new clock): start over on the target
+            self.pipeline = OAVATPipeline(self.config, self._prototype, _NoSegmenter(), self.descriptor)
+            self._used_det = -1
         if self.pipeline is None:  # no target yet
             self._seq += 1
             return [(self._key_state, TrackState(phase="detect", frame_width=w, frame_height=h,
                                                  seq=self._seq, stamp=now, frame_seq=seq))]
         det_msg: Optional[Detections] = latest.get("detections")
         dets = None
-        if (det_msg is not None and det_msg.frame_seq > self._used_det
+        if (det_msg is not None and self._used_det < det_msg.frame_seq <= seq
                 and seq - det_msg.frame_seq <= self.max_detection_lag):
             dets = to_frame_detections(det_msg, self.pipeline.detection.prototype.size)
             self._used_det = det_msg.frame_seq

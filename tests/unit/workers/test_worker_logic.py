@@ -267,3 +267,33 @@ def test_planner_worker_guidance_flag_loads_a_guided_planner_and_refuses_a_bad_o
         planner_worker.load_planner("", guidance="fast")
     with pytest.raises(ValueError, match="needs a critic"):
         planner_worker.load_planner("", critic="none", guidance="0.1")
+
+
+def test_workers_outlive_a_restarted_service():
+    """A remote worker keeps running while the service restarts: frame numbers begin again at 1
+    and the new service's clock may be behind the old one."""
+    d = DetectionLogic("sim", "hsv").bind(KEYS)
+    _, _, outs = d.on_query("target", _cutout(), 0.0)
+    t = TrackingLogic().bind(KEYS)
+    t.on_event("prototype", outs[0][1], 0.0)
+    for seq in range(5000, 5004):
+        img, labels = _scene(100)
+        (_, st), = t.step(_frame(seq, img, stamp=100 + seq / 15), {"detections": _detections(d, seq, img, labels)},
+                          seq / 15)
+    assert st.phase == "track"
+    used = []
+    for seq in range(1, 5):   # the restarted service: seq from 1, stamps from 0
+        img, labels = _scene(100)
+        det = _detections(d, seq, img, labels)
+        used.append(det.frame_seq)
+        (_, st), = t.step(_frame(seq, img, stamp=seq / 15), {"detections": det}, 400 + seq / 15)
+    assert st.phase == "track" and abs(st.box[0] - 100) < 4     # no "stamp went backwards", detections used
+    assert t._used_det == 4
+    p = PlannerLogic(StraightLinePlanner(), replan_every=3, max_plans=2).bind(KEYS)
+    img, _ = _scene(80)
+    for seq in (700, 701):
+        p.step(TrackState(phase="plan", frame_width=W, frame_height=H, box=(80, 60, 16, 50), frame_seq=seq),
+               {"frame": _frame(seq, img)}, seq / 15)
+    out = p.step(TrackState(phase="plan", frame_width=W, frame_height=H, box=(80, 60, 16, 50), frame_seq=1),
+                 {"frame": _frame(1, img)}, 60.0)
+    assert [m.status for _, m in out] == ["active"]   # a fresh loss, planned at once
