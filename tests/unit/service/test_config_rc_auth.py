@@ -88,3 +88,11 @@ def test_operator_credentials():
     tampered = msgspec.structs.replace(make_request("status", "s3cret"), op="estop")
     assert v.verify(tampered) == "bad credential"
     assert "no operator secret" in RequestVerifier("").verify(make_request("arm", ""))
+
+
+def test_the_documented_example_config_loads():
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[3] / "deploy" / "oavat.example.toml"
+    cfg = load_config(example, env={"OAVAT_CONFIG": str(example)})   # as the systemd unit runs it
+    assert cfg.workers.tracker == "dcf" and cfg.merge.hover_after_no_video_s < cfg.merge.land_after_no_video_s
