@@ -20,6 +20,7 @@ import logging
 import signal
 import time
 from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Callable, Optional
 
@@ -79,6 +80,7 @@ class GroundStation:
         self._target_image: Optional[bytes] = (
             Path(cfg.reference_image).read_bytes() if cfg.reference_image else None)
         self._landing = False
+        self._vehicle_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vehicle")
         self._seq = 0
         self._cmd_seq = 0
         self._last_command_at = -1e9
@@ -185,6 +187,7 @@ class GroundStation:
             await asyncio.to_thread(self.session.close)
             self.session = None
         self.vehicle.close()
+        self._vehicle_thread.shutdown(wait=False)
         self.lifecycle = Lifecycle.STOPPED
         log.info("service stopped: %d frames, %d commands", self.frames, self.commands)
 
@@ -423,9 +426,16 @@ class GroundStation:
         if self.vehicle.flying:
             return
         try:
-            await asyncio.to_thread(self.vehicle.takeoff)
+            await self._on_vehicle_thread(self.vehicle.takeoff)
         except Exception as exc:
             log.error("take-off failed: %s", exc)
+
+    async def _on_vehicle_thread(self, call: Callable[[], Any]) -> Any:
+        """Run a blocking vehicle call (take-off, landing: seconds) on the vehicle's own thread:
+        never queued behind other blocking work (operator requests waiting on a worker share the
+        default pool), and one vehicle call at a time."""
+        assert self.loop is not None
+        return await self.loop.run_in_executor(self._vehicle_thread, call)
 
     async def _land(self, reason: str) -> bool:
         """Land (blocks a thread for seconds); True once the vehicle confirmed it. While it runs
@@ -438,7 +448,7 @@ class GroundStation:
         self._landing = True
         log.warning("landing: %s", reason)
         try:
-            await asyncio.to_thread(self.vehicle.land)
+            await self._on_vehicle_thread(self.vehicle.land)
             return True
         except Exception as exc:
             log.error("landing failed (%s): still flying, hovering; will retry", exc)
