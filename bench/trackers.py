@@ -252,6 +252,10 @@ class _TrueBoxHook:
     def reset(self) -> None:
         self.hook.reset()
 
+    def pursuit_look_rad(self) -> float:
+        """The wrapped hook's scan angle for the pipeline's direct pursuit (as the hook itself)."""
+        return float(self.hook.pursuit_look_rad())
+
     def __call__(self, image: np.ndarray, box_norm: np.ndarray, dt: Optional[float] = None,
                  plan_box: Optional[np.ndarray] = None,
                  executed_action: Optional[np.ndarray] = None) -> Optional[np.ndarray]:

@@ -60,6 +60,7 @@ class DroneState:
         fwd, right = self.body_velocity()
         h_cm = int(round(self.z * 100))
         return (
+            "mid:-1;x:-100;y:-100;z:-100;mpry:-1,-1,-1;"  # mission pads off, as a Tello sends
             f"pitch:0;roll:0;yaw:{self.tello_yaw_deg()};"
             f"vgx:{int(round(fwd * 10))};vgy:{int(round(right * 10))};vgz:{int(round(-self.vz * 10))};"
             f"templ:60;temph:62;tof:{h_cm + 10 if self.flying else 10};h:{h_cm};"

@@ -40,6 +40,8 @@ from sim.tello.scene import PanoramaCamera
 
 log = logging.getLogger(__name__)
 
+NO_REPLY = ("rc", "emergency", "reboot")  # sent without waiting: never answered
+
 Camera = Callable[[DroneState], np.ndarray]
 
 
@@ -189,7 +191,9 @@ class TelloEmulator:
             with self._lock:
                 return self._handle_locked(cmd, args)
         except (ValueError, IndexError):
-            return "error"
+            # commands the SDK never answers get no reply even when malformed: a stray "error"
+            # would be read as the answer to the client's next command
+            return None if cmd in NO_REPLY else "error"
 
     def _handle_locked(self, cmd: str, args: list[str]) -> str | None:
         d, s = self.drone, self.drone.state

@@ -36,9 +36,16 @@ class WorldCamera:
         return (ox + c * s.x - si * s.y, oy + si * s.x + c * s.y, oyaw + s.yaw, max(s.z, 0.3))
 
     def __call__(self, s: DroneState) -> np.ndarray:
-        if self._last_t is None or s.t - self._last_t >= self.world.config.dt:
-            self.world.step(np.zeros(4))  # people walk on; the world's own drone just hovers
+        dt = self.world.config.dt
+        if self._last_t is None:
+            self.world.step(np.zeros(4))
             self._last_t = s.t
+        else:
+            # people walk on in real time, however slowly frames come (the world's own drone hovers)
+            n = int((s.t - self._last_t) / dt)
+            for _ in range(min(n, 300)):  # a 10 s gap is walked in at most 300 steps
+                self.world.step(np.zeros(4))
+            self._last_t += n * dt
         rgb, _, _ = self.world.render_from(self.world_pose(s))
         if rgb.shape[1] != self.width or rgb.shape[0] != self.height:
             rgb = cv2.resize(rgb, (self.width, self.height), interpolation=cv2.INTER_LINEAR)

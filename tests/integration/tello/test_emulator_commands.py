@@ -28,7 +28,8 @@ def test_queries_and_replies(emu):
     assert h("emergency") is None
     assert h("forward 50") == "error Not flying"
     assert h("bogus") == "unknown command: bogus"
-    assert h("rc x") == "error" and h("") == "error"
+    assert h("rc x") is None and h("rc 1 2 3 x") is None   # malformed, still never answered
+    assert h("") == "error"
     assert h("takeoff") == "ok" and emu.state.flying and emu.state.z == pytest.approx(0.8)
     assert h("forward 50") == "ok" and emu.state.x == pytest.approx(0.5)
     assert h("cw 90") == "ok" and emu.state.tello_yaw_deg() == 90
@@ -51,8 +52,11 @@ def test_rc_kinematics_and_state_line():
     line = d.state.tello_state_line()
     fields = dict(kv.split(":") for kv in line.strip().rstrip(";").split(";"))
     assert line.endswith(";\r\n")
-    assert set(fields) >= {"pitch", "roll", "yaw", "vgx", "vgy", "vgz", "templ", "temph", "tof", "h",
-                           "bat", "baro", "time", "agx", "agy", "agz"}
+    assert set(fields) >= {"mid", "x", "y", "z", "mpry", "pitch", "roll", "yaw", "vgx", "vgy", "vgz", "templ",
+                           "temph", "tof", "h", "bat", "baro", "time", "agx", "agy", "agz"}
+    from djitellopy import Tello
+    state = Tello.parse_state(line)                # djitellopy's own parser: mission pads off
+    assert state["mid"] == -1 and state["x"] == -100 and state["h"] == 80
     assert int(fields["h"]) == 80 and int(fields["time"]) in (2, 3)  # whole seconds flown
     d.land()
     assert d.state.z == 0 and d.state.rc == (0, 0, 0, 0)
@@ -67,3 +71,15 @@ def test_default_camera_follows_pose():
     assert np.abs(a.astype(int) - b).mean() > 5 and np.abs(a.astype(int) - c).mean() > 5
     with pytest.raises(ValueError, match="port"):
         EmulatorConfig(port=70000)
+
+
+def test_the_world_camera_walks_people_in_real_time_however_slowly_frames_come():
+    from sim.tello.world_camera import WorldCamera
+
+    cam = WorldCamera(160, 120, map_name="simple_room", seed=3)
+    steps = []
+    real_step = cam.world.step
+    cam.world.step = lambda action: steps.append(1) or real_step(action)
+    for k in range(11):                       # 11 frames 0.1 s apart: 1.0 s of emulator time
+        cam(DroneState(z=1.0, flying=True, t=0.1 * k))
+    assert 30 <= len(steps) <= 31             # 1 s of the world's 1/30 s steps (+ the first frame's)
