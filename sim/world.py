@@ -177,16 +177,29 @@ class TrackingWorld:
         info["flown"] = (0.0, 0.0, 0.0, 0.0)
         return obs, info
 
-    def step(self, action: np.ndarray) -> tuple[Observation, float, bool, bool, dict]:
-        """Advance dt: people walk, the drone flies the (clipped) command [v_f, v_l, v_z, yaw_rate]."""
-        if self._rng is None:
-            raise RuntimeError("call reset() before step()")
-        rng = self._rng
-        dt = self.config.dt
+    def _walk_one_step(self) -> None:
+        rng, dt = self._rng, self.config.dt
         self._walkers[0].step(dt, rng)
         tgt = (self._walkers[0].state.x, self._walkers[0].state.y)
         for w in self._walkers[1:]:
             w.step(dt, rng, other=tgt)
+
+    def walk(self, steps: int = 1) -> None:
+        """Advance only the people by ``steps`` x dt: no drone motion, observation, reward or
+        episode bookkeeping (for a camera that renders the scene from elsewhere with
+        `render_from`, e.g. the Tello emulator's). Cheap: no rendering."""
+        if self._rng is None:
+            raise RuntimeError("call reset() before walk()")
+        for _ in range(steps):
+            self._walk_one_step()
+        self._sync_bodies()
+
+    def step(self, action: np.ndarray) -> tuple[Observation, float, bool, bool, dict]:
+        """Advance dt: people walk, the drone flies the (clipped) command [v_f, v_l, v_z, yaw_rate]."""
+        if self._rng is None:
+            raise RuntimeError("call reset() before step()")
+        dt = self.config.dt
+        self._walk_one_step()
         before = self._drone
         self._drone, collided, _ = step_drone(self._drone, action, dt, self.limits, self._boxes)
         self._collisions += int(collided)

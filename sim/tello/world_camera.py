@@ -38,13 +38,11 @@ class WorldCamera:
     def __call__(self, s: DroneState) -> np.ndarray:
         dt = self.world.config.dt
         if self._last_t is None:
-            self.world.step(np.zeros(4))
             self._last_t = s.t
         else:
-            # people walk on in real time, however slowly frames come (the world's own drone hovers)
+            # people walk on in real time, however slowly frames come (no render per step)
             n = int((s.t - self._last_t) / dt)
-            for _ in range(min(n, 300)):  # a 10 s gap is walked in at most 300 steps
-                self.world.step(np.zeros(4))
+            self.world.walk(min(n, 300))  # a gap of more than 10 s is walked as 10 s
             self._last_t += n * dt
         rgb, _, _ = self.world.render_from(self.world_pose(s))
         if rgb.shape[1] != self.width or rgb.shape[0] != self.height:

@@ -77,9 +77,11 @@ def test_the_world_camera_walks_people_in_real_time_however_slowly_frames_come()
     from sim.tello.world_camera import WorldCamera
 
     cam = WorldCamera(160, 120, map_name="simple_room", seed=3)
+    start = cam.world.state.target
     steps = []
-    real_step = cam.world.step
-    cam.world.step = lambda action: steps.append(1) or real_step(action)
+    real_walk = cam.world.walk
+    cam.world.walk = lambda n=1: steps.append(n) or real_walk(n)
     for k in range(11):                       # 11 frames 0.1 s apart: 1.0 s of emulator time
         cam(DroneState(z=1.0, flying=True, t=0.1 * k))
-    assert 30 <= len(steps) <= 31             # 1 s of the world's 1/30 s steps (+ the first frame's)
+    assert 29 <= sum(steps) <= 30             # 1 s of the world's 1/30 s steps
+    assert cam.world.state.target != start    # and the target walked
