@@ -37,11 +37,10 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
+from algorithms.tracking.sot import AppearanceFn, TrackedBox, with_appearance
 from algorithms.types import clip_box, validate_box, validate_image
 
 __all__ = ["ORTrackConfig", "ORTrackTracker", "ORTrackUnavailable"]
-
-AppearanceFn = Callable[[np.ndarray, np.ndarray], "float | None"]
 
 
 class ORTrackUnavailable(RuntimeError):
@@ -143,7 +142,7 @@ class _Params:
         self.keep_last_position = True
 
 
-class ORTrackTracker:
+class ORTrackTracker(TrackedBox):
     """``init(frame, box)``, ``update(frame) -> (box, confidence)``, ``relocate(box)``: the
     `DCFTracker` contract, computed by a user's ORTrack. Blocking; loading happens in the
     constructor (raises ORTrackUnavailable with what is missing)."""
@@ -195,14 +194,6 @@ class ORTrackTracker:
                 self._score_map = out["score_map"]
             return out
         return forward_keeping_score_map
-
-    @property
-    def initialized(self) -> bool:
-        return self._box is not None
-
-    @property
-    def box(self) -> np.ndarray | None:
-        return None if self._box is None else self._box.copy()
 
     @staticmethod
     def _to_xywh(box: np.ndarray) -> list[float]:
@@ -257,12 +248,7 @@ class ORTrackTracker:
         new[0] = float(np.clip(new[0], 0.0, w_img - 1.0))
         new[1] = float(np.clip(new[1], 0.0, h_img - 1.0))
         self._box = new
-        conf, sim = score, None
-        if self.appearance is not None:
-            sim = self.appearance(frame, new.copy())
-            if sim is not None:
-                cfg = self.config
-                c_app = float(np.clip((sim - cfg.sim_low) / (cfg.sim_high - cfg.sim_low), 0.0, 1.0))
-                conf = math.sqrt(score * c_app)
+        sim = self.appearance(frame, new.copy()) if self.appearance is not None else None
+        conf = with_appearance(score, sim, self.config.sim_low, self.config.sim_high)
         self.last_score, self.last_similarity, self.last_confidence = score, sim, conf
         return new.copy(), conf

@@ -32,7 +32,7 @@ import numpy as np
 
 from algorithms.types import clip_box, validate_box, validate_image
 
-__all__ = ["DCFConfig", "DCFTracker", "AppearanceFn"]
+__all__ = ["DCFConfig", "DCFTracker", "AppearanceFn", "TrackedBox", "with_appearance"]
 
 AppearanceFn = Callable[[np.ndarray, np.ndarray], "float | None"]
 
@@ -79,7 +79,31 @@ class DCFConfig:
             raise ValueError(f"DCFConfig.sim_low={self.sim_low} must be < sim_high={self.sim_high}")
 
 
-class DCFTracker:
+def with_appearance(c_track: float, similarity: float | None, sim_low: float, sim_high: float) -> float:
+    """The tracker's confidence with the appearance term: ``sqrt(c_track * c_app)``, ``c_app`` the
+    prototype ``similarity`` mapped linearly from ``sim_low`` (0) to ``sim_high`` (1); both must
+    hold. ``similarity`` None (not measured): ``c_track`` alone."""
+    if similarity is None:
+        return c_track
+    c_app = float(np.clip((similarity - sim_low) / (sim_high - sim_low), 0.0, 1.0))
+    return math.sqrt(c_track * c_app)
+
+
+class TrackedBox:
+    """What every tracker T here exposes of its state: ``initialized`` and ``box`` [cx, cy, w, h] px."""
+
+    _box: np.ndarray | None = None
+
+    @property
+    def initialized(self) -> bool:
+        return self._box is not None
+
+    @property
+    def box(self) -> np.ndarray | None:
+        return None if self._box is None else self._box.copy()
+
+
+class DCFTracker(TrackedBox):
     """Correlation-filter tracker with PSR (+ optional appearance) confidence; see module docstring."""
 
     def __init__(self, config: DCFConfig | None = None, appearance: AppearanceFn | None = None) -> None:
@@ -91,14 +115,6 @@ class DCFTracker:
         self.last_psr = float("nan")
         self.last_similarity: float | None = None
         self.last_confidence = 0.0
-
-    @property
-    def initialized(self) -> bool:
-        return self._box is not None
-
-    @property
-    def box(self) -> np.ndarray | None:
-        return None if self._box is None else self._box.copy()
 
     # -- features ---------------------------------------------------------
     def _patch(self, frame: np.ndarray, center: np.ndarray, size: np.ndarray, rot_deg: float = 0.0,
@@ -223,13 +239,8 @@ class DCFTracker:
         self._box = new
         psr = self._psr(resp, py, px)
         c_psr = float(np.clip((psr - cfg.psr_low) / (cfg.psr_high - cfg.psr_low), 0.0, 1.0))
-        conf = c_psr
-        sim = None
-        if self.appearance is not None:
-            sim = self.appearance(frame, new.copy())
-            if sim is not None:
-                c_app = float(np.clip((sim - cfg.sim_low) / (cfg.sim_high - cfg.sim_low), 0.0, 1.0))
-                conf = math.sqrt(c_psr * c_app)
+        sim = self.appearance(frame, new.copy()) if self.appearance is not None else None
+        conf = with_appearance(c_psr, sim, cfg.sim_low, cfg.sim_high)
         self.last_psr, self.last_similarity, self.last_confidence = psr, sim, conf
         if conf >= cfg.update_min and cfg.lr > 0:
             f = self._features(self._patch(frame, new[:2], new[2:]))
