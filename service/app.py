@@ -81,6 +81,7 @@ class GroundStation:
             Path(cfg.reference_image).read_bytes() if cfg.reference_image else None)
         self._landing = False
         self._vehicle_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vehicle")
+        self._land_task: Optional[asyncio.Task] = None
         self._seq = 0
         self._cmd_seq = 0
         self._last_command_at = -1e9
@@ -167,11 +168,12 @@ class GroundStation:
             log.warning("hover on stop failed: %s", exc)
         if self.vehicle.flying:
             try:
-                await asyncio.wait_for(self._land("service stopping"), timeout=8.0)
+                landed = await asyncio.wait_for(self._land("service stopping"), timeout=8.0)
             except Exception as exc:
-                log.error("landing on stop failed (%s); vehicle may still be flying", exc)
-            if self.vehicle.flying:
-                log.error("landing on stop failed; vehicle may still be flying")
+                log.error("landing on stop failed (%s); vehicle may still be flying", type(exc).__name__)
+            else:
+                if not landed:
+                    log.error("landing on stop failed; vehicle may still be flying")
         for task in list(self._tasks):
             task.cancel()
         await asyncio.gather(*self._tasks, return_exceptions=True)
@@ -238,8 +240,9 @@ class GroundStation:
         if self.lifecycle != Lifecycle.RUNNING:
             return  # stop() hovers and lands by itself; no tracking command may go out meanwhile
         source, action, reason = cmd.source, cmd.action, cmd.reason
-        if source == "land" and self.vehicle.flying and not self._landing:
-            self._spawn(self._land(reason), "watchdog-land")
+        if (source == "land" and self.vehicle.flying and not self._landing
+                and (self._land_task is None or self._land_task.done())):
+            self._land_task = self._spawn(self._land(reason), "watchdog-land")  # one at a time
         if self._landing:  # while the drone lands nothing else is commanded
             source, action, reason = "land", np.zeros(4), "landing"
         if not self.vehicle.flying or self._landing:
