@@ -163,10 +163,14 @@ class CommandMerger:
         arrival = self.frames.arrival(frame_seq)
         return float("inf") if arrival is None else now - arrival
 
+    def _no_video(self, now: float) -> bool:
+        last = self.frames.last_arrival
+        return last is None or now - last > self.cfg.land_after_no_video_s
+
     def _decide(self, now: float, dt: float) -> tuple[np.ndarray, str, str, int]:
         cfg, zero = self.cfg, np.zeros(4)
         last = self.frames.last_arrival
-        if last is None or now - last > cfg.land_after_no_video_s:
+        if last is None or self._no_video(now):
             return zero, "land", "no video", self.frames.last_seq
         if now - last > cfg.hover_after_no_video_s:
             return zero, "hover", "video stale", self.frames.last_seq
@@ -241,9 +245,7 @@ class CommandMerger:
             log.error("merge failed on the current results (dropped): %s: %s", type(exc).__name__, exc)
             self.track, self.plan = None, None
             self.controller.reset()
-            last = self.frames.last_arrival
-            no_video = last is None or now - last > self.cfg.land_after_no_video_s
-            action, source = np.zeros(4), ("land" if no_video else "hover")
+            action, source = np.zeros(4), ("land" if self._no_video(now) else "hover")
             reason, frame_seq = f"merge failed: {type(exc).__name__}", self.frames.last_seq
         action = np.asarray(action, dtype=np.float64)
         if not np.all(np.isfinite(action)):

@@ -74,7 +74,6 @@ class TrackingLogic:
         self._used_det = -1
         self._seq = 0
         self._key_state = ""
-        self._prototype: Optional[Prototype] = None
         self._numbering = FrameNumbering()
 
     def bind(self, keys: Keys) -> "TrackingLogic":
@@ -95,11 +94,9 @@ class TrackingLogic:
             # a new target (or we were restarted): start over on the detection worker's prototype
             proto = Prototype(vec, msg.descriptor or self.descriptor.name, {"version": msg.version})
             self.pipeline = OAVATPipeline(self.config, proto, _NoSegmenter(), self.descriptor)
-            self._version, self._used_det, self._prototype = msg.version, -1, proto
+            self._version, self._used_det = msg.version, -1
         else:
             self.pipeline.detection.updater.set_vector(vec)
-            assert self._prototype is not None
-            self._prototype = Prototype(vec, self._prototype.descriptor_name, self._prototype.metadata)
         return []
 
     def step(self, trigger: Any, latest: dict[str, Any], now: float) -> list[Output]:
@@ -107,9 +104,11 @@ class TrackingLogic:
         header, pixels = trigger
         seq = header.frame_seq
         h, w = pixels.shape[:2]
-        if self._numbering.restarted(seq) and self.pipeline is not None and self._prototype is not None:
-            # the service restarted (new frame numbers, maybe a new clock): start over on the target
-            self.pipeline = OAVATPipeline(self.config, self._prototype, _NoSegmenter(), self.descriptor)
+        if self._numbering.restarted(seq) and self.pipeline is not None:
+            # the service restarted (new frame numbers, maybe a new clock): start over on the same
+            # target, with the prototype as the detection worker last sent it
+            proto = Prototype(self.pipeline.detection.prototype, self.descriptor.name, {"version": self._version})
+            self.pipeline = OAVATPipeline(self.config, proto, _NoSegmenter(), self.descriptor)
             self._used_det = -1
         if self.pipeline is None:  # no target yet
             self._seq += 1
