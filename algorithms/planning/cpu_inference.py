@@ -8,12 +8,14 @@ one ``torch.addmm``; ``with_gemm_convs`` swaps them into a copy of a model. They
 gradients and are meant for ``torch.inference_mode``; training keeps the torch modules and the
 checkpoints keep torch's parameter layout.
 
-Of what is left, about a third of a denoising step is Python: ~140 module calls. ``FrozenUnet``
-runs the U-Net as a TorchScript graph, traced and frozen once per input shape (the planner uses
-one or two shapes), which takes that away. TorchScript is deprecated in favour of
+Of what is left, about a third of a denoising step was Python (~140 module calls) and the FiLM
+layers' weights, a third of the U-Net's, were read from memory at every step although they only
+see the plan's condition and the timestep. ``FilmHoistedUnet`` computes the condition's share
+of FiLM once per plan and the timestep's once per timestep, and runs the rest as a TorchScript
+graph (``FrozenGraph``), traced and frozen once per input shape. TorchScript is deprecated in favour of
 ``torch.compile``, but the latter needs a C++ tool chain at run time and compiles for tens of
-seconds; where tracing fails (a future torch without it), ``FrozenUnet`` logs it once and runs
-the eager U-Net, which computes the same.
+seconds; where tracing fails (a future torch without it), ``FrozenGraph`` logs it once and runs
+the eager modules, which compute the same.
 
 Side-by-side timing: ``oavat bench planner-latency`` (``bench/planner/latency.py``).
 """
@@ -113,38 +115,38 @@ def _swap(module: nn.Module) -> None:
             _swap(child)
 
 
-class FrozenUnet(nn.Module):
-    """Wraps an eval-mode U-Net ``forward(x (B, C, T), t (B,) int, cond (B, D)) -> (B, C, T)``;
-    runs a TorchScript trace of it frozen for each new (x, cond) shape (~0.3 s, once per
-    shape), or the module itself where tracing fails. Not thread-safe; no gradients."""
+class FrozenGraph(nn.Module):
+    """Wraps an eval-mode module whose ``forward`` takes tensors only; runs a TorchScript trace
+    of it, frozen for each new set of input shapes (~0.3 s, once per shape; the planner uses one
+    or two), or the module itself where tracing fails. Not thread-safe; no gradients."""
 
-    def __init__(self, unet: nn.Module, max_shapes: int = 8) -> None:
+    def __init__(self, module: nn.Module, max_shapes: int = 8) -> None:
         super().__init__()
-        self.unet = unet.eval()
+        self.module = module.eval()
         self.max_shapes = max_shapes
         self._frozen: dict[tuple, torch.jit.ScriptModule] = {}
         self._failed = False
 
-    def forward(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+    def forward(self, *args: torch.Tensor) -> torch.Tensor:
         if self._failed:
-            return self.unet(x, t, cond)
-        key = (tuple(x.shape), tuple(cond.shape), x.dtype, x.device, t.dtype)
+            return self.module(*args)
+        key = tuple((tuple(a.shape), a.dtype, a.device) for a in args)
         fn = self._frozen.get(key)
         if fn is None:
-            fn = self._trace(x, t, cond)
+            fn = self._trace(args)
             if fn is None:
-                return self.unet(x, t, cond)
+                return self.module(*args)
             if len(self._frozen) >= self.max_shapes:
                 self._frozen.pop(next(iter(self._frozen)))
             self._frozen[key] = fn
-        return fn(x, t, cond)
+        return fn(*args)
 
-    def _trace(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> "torch.jit.ScriptModule | None":
+    def _trace(self, args: tuple[torch.Tensor, ...]) -> "torch.jit.ScriptModule | None":
         try:
             with warnings.catch_warnings(), torch.no_grad(), torch.inference_mode(False):
                 warnings.simplefilter("ignore")  # TorchScript's deprecation and tracer notices
-                args = (x.clone(), t.clone(), cond.clone())  # inference tensors cannot be traced
-                return torch.jit.freeze(torch.jit.trace(self.unet, args, check_trace=False).eval())
+                copies = tuple(a.clone() for a in args)  # inference tensors cannot be traced
+                return torch.jit.freeze(torch.jit.trace(self.module, copies, check_trace=False).eval())
         except Exception as exc:  # noqa: BLE001 - any failure means: run the eager module
             log.warning("TorchScript tracing of the planner U-Net failed (%s: %s); running it eagerly",
                         type(exc).__name__, exc)
@@ -152,9 +154,101 @@ class FrozenUnet(nn.Module):
             return None
 
 
+def _film_blocks(unet: nn.Module) -> list[nn.Module]:
+    """The U-Net's FiLM residual blocks in the order its forward pass runs them."""
+    blocks = [b for r1, r2, _ in unet.down for b in (r1, r2)] + list(unet.mid)
+    return blocks + [b for r1, r2, _ in unet.up for b in (r1, r2)]
+
+
+class _FilmBody(nn.Module):
+    """The U-Net's forward pass with every block's FiLM scale and bias given:
+    (x (B, C, T), film (B | 1, F)) -> (B, C, T), F = sum of 2 x c_out over the blocks."""
+
+    def __init__(self, unet: nn.Module) -> None:
+        super().__init__()
+        self.down, self.mid, self.up, self.final = unet.down, unet.mid, unet.up, unet.final
+        self.offsets: dict[int, int] = {}
+        offset = 0
+        for block in _film_blocks(unet):
+            self.offsets[id(block)] = offset
+            offset += 2 * block.c_out
+        self.width = offset
+
+    def _block(self, block: nn.Module, x: torch.Tensor, film: torch.Tensor) -> torch.Tensor:
+        o, c = self.offsets[id(block)], block.c_out  # python ints: constants in the traced graph
+        h = block.block1(x)
+        h = block.block2(film[:, o:o + c].unsqueeze(-1) * h + film[:, o + c:o + 2 * c].unsqueeze(-1))
+        return h + block.skip(x)
+
+    def forward(self, x: torch.Tensor, film: torch.Tensor) -> torch.Tensor:
+        skips = []
+        for r1, r2, down in self.down:
+            x = self._block(r2, self._block(r1, x, film), film)
+            skips.append(x)
+            x = down(x)
+        for m in self.mid:
+            x = self._block(m, x, film)
+        for r1, r2, up in self.up:
+            x = torch.cat([x, skips.pop()], dim=1)
+            x = up(self._block(r2, self._block(r1, x, film), film))
+        return self.final(x)
+
+
+class FilmHoistedUnet(nn.Module):
+    """A ``ConditionalUnet1D`` whose FiLM linear layers leave the denoising loop.
+
+    Every block's FiLM is ``Linear(mish([step_embedding(t), cond]))``, which splits exactly into
+    a part of the condition (fixed for a plan: computed once by ``bind``) and a part of the
+    timestep (the same few DDIM timesteps every plan: computed once per timestep and kept). A
+    denoising step then reads only the convolutions' weights: the FiLM weights, a third of the
+    U-Net's parameters, are no longer streamed from memory at every step. The convolutions run
+    as one frozen TorchScript graph (``FrozenGraph``). Same function as the module it was
+    built from, to float rounding (~1e-6). Not thread-safe; no gradients.
+    """
+
+    def __init__(self, unet: nn.Module, max_timesteps: int = 1024) -> None:
+        super().__init__()
+        blocks = _film_blocks(unet)
+        step_dim = unet.step_encoder[-1].out_features
+        weight = torch.cat([b.film[1].weight.detach() for b in blocks])  # (F, step_dim + cond_dim)
+        self.register_buffer("w_step", weight[:, :step_dim].t().contiguous())  # (step_dim, F)
+        self.register_buffer("w_cond", weight[:, step_dim:].t().contiguous())  # (cond_dim, F)
+        self.register_buffer("bias", torch.cat([b.film[1].bias.detach() for b in blocks]))  # (F,)
+        self.step_encoder = unet.step_encoder
+        self.body = FrozenGraph(_FilmBody(unet))
+        self.max_timesteps = max_timesteps
+        self._steps: dict[int, torch.Tensor] = {}
+
+    def _step_part(self, t: torch.Tensor) -> torch.Tensor:
+        """t (B,) int -> (1, F) when every entry is the same timestep (sampling), else (B, F)."""
+        values = t.tolist()
+        if any(v != values[0] for v in values):
+            return F.mish(self.step_encoder(t)) @ self.w_step
+        part = self._steps.get(values[0])
+        if part is None:
+            if len(self._steps) >= self.max_timesteps:
+                self._steps.clear()
+            part = self._steps[values[0]] = F.mish(self.step_encoder(t[:1])) @ self.w_step
+        return part
+
+    def bind(self, cond: torch.Tensor):
+        """cond (B, cond_dim) -> ``denoise(x (B, C, T), t (B,) int) -> (B, C, T)`` for that
+        condition: the condition's share of every FiLM is computed here, once."""
+        cond_part = torch.addmm(self.bias, F.mish(cond), self.w_cond)
+
+        def denoise(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+            return self.body(x, cond_part + self._step_part(t))
+
+        return denoise
+
+    def forward(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        return self.bind(cond)(x, t)
+
+
 def fast_cpu_copy(model: nn.Module) -> nn.Module:
-    """A deep copy of a ``TrajectoryDiffusion`` (anything with a ``unet``) for CPU inference:
-    GEMM convolutions, and the U-Net run as frozen TorchScript graphs. The original is unchanged."""
+    """A deep copy of a ``TrajectoryDiffusion`` (anything with a ``ConditionalUnet1D`` as
+    ``unet``) for CPU inference: GEMM convolutions, FiLM hoisted out of the denoising loop, and
+    the rest of the U-Net run as frozen TorchScript graphs. The original is unchanged."""
     out = with_gemm_convs(model)
-    out.unet = FrozenUnet(out.unet)
+    out.unet = FilmHoistedUnet(out.unet)
     return out

@@ -281,8 +281,17 @@ class TrajectoryDiffusion(nn.Module):
         sched = self.infer_scheduler
         sched.set_timesteps(steps, device=cond.device)
         stride = self.config.num_train_timesteps // sched.num_inference_steps
+        bind = getattr(self.unet, "bind", None)  # a U-Net that prepares for a fixed condition
+        if bind is not None:
+            denoise = bind(cond)
+
+            def predict(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+                return denoise(x.transpose(1, 2), t).transpose(1, 2)
+        else:
+            def predict(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+                return self(x, t, cond)
         for t in sched.timesteps:
-            eps = self(x, t.expand(x.shape[0]), cond)
+            eps = predict(x, t.expand(x.shape[0]))
             out = sched.step(eps, t, x, eta=0.0)
             x = out.prev_sample
             if guide is not None:

@@ -7,7 +7,7 @@ import torch
 from torch import nn
 
 from algorithms.planning import cpu_inference
-from algorithms.planning.cpu_inference import (FrozenUnet, GemmConv1d, GemmConvTranspose1d, fast_cpu_copy,
+from algorithms.planning.cpu_inference import (FilmHoistedUnet, GemmConv1d, GemmConvTranspose1d, fast_cpu_copy,
                                                with_gemm_convs)
 from algorithms.planning.model import PlannerModelConfig, TrajectoryDiffusion
 from algorithms.planning.planner import DiffusionPlanner
@@ -51,13 +51,49 @@ def test_fast_copy_predicts_the_same_noise_and_traces_once_per_shape():
     torch.manual_seed(2)
     model = TrajectoryDiffusion(TINY).eval()
     fast = fast_cpu_copy(model)
-    assert isinstance(fast.unet, FrozenUnet) and not isinstance(model.unet, FrozenUnet)
+    assert isinstance(fast.unet, FilmHoistedUnet) and not isinstance(model.unet, FilmHoistedUnet)
     with torch.inference_mode():
         for batch in (5, 5, 3):
             x, cond = torch.randn(batch, TINY.horizon, 2), torch.randn(batch, TINY.image_embed_dim + TINY.box_embed_dim)
             t = torch.full((batch,), 7)
             torch.testing.assert_close(fast(x, t, cond), model(x, t, cond), rtol=1e-4, atol=1e-5)
-    assert len(fast.unet._frozen) == 2 and not fast.unet._failed
+        # timesteps that differ across the batch (training-style input) take the general path
+        x, cond, t = torch.randn(4, TINY.horizon, 2), torch.randn(4, 48), torch.tensor([0, 3, 50, 99])
+        torch.testing.assert_close(fast(x, t, cond), model(x, t, cond), rtol=1e-4, atol=1e-5)
+    assert len(fast.unet.body._frozen) == 3 and not fast.unet.body._failed
+    assert sorted(fast.unet._steps) == [7]  # the timestep's FiLM share is kept, the mixed batch's is not
+
+
+def test_hoisted_film_splits_the_linear_layers_exactly():
+    """The condition's and the timestep's shares of every block's FiLM add up to the block's own
+    FiLM output, block by block, in the order the forward pass uses them."""
+    torch.manual_seed(5)
+    model = TrajectoryDiffusion(TINY).eval()
+    hoisted = FilmHoistedUnet(model.unet)
+    cond, t = torch.randn(3, 48), torch.full((3,), 11)
+    with torch.inference_mode():
+        film = torch.addmm(hoisted.bias, torch.nn.functional.mish(cond), hoisted.w_cond) + hoisted._step_part(t)
+        c = torch.cat([model.unet.step_encoder(t), cond], dim=-1)
+        offset = 0
+        for block in cpu_inference._film_blocks(model.unet):
+            width = 2 * block.c_out
+            torch.testing.assert_close(film[:, offset:offset + width], block.film(c), rtol=1e-5, atol=1e-5)
+            offset += width
+    assert offset == hoisted.body.module.width == hoisted.bias.numel()
+    n_film = sum(b.film[1].weight.numel() for b in cpu_inference._film_blocks(model.unet))
+    assert n_film == hoisted.w_step.numel() + hoisted.w_cond.numel()
+
+
+def test_sampling_with_the_fast_copy_matches_the_model():
+    torch.manual_seed(6)
+    model = TrajectoryDiffusion(TINY).eval()
+    fast = fast_cpu_copy(model)
+    images = torch.randint(0, 255, (2, TINY.image_height, TINY.image_width, 3), dtype=torch.uint8)
+    boxes = torch.tensor([[0.5, 0.5, 0.1, 0.3], [0.3, 0.6, 0.05, 0.2]])
+    with torch.inference_mode():
+        a = fast.sample(images, boxes, 4, generator=torch.Generator().manual_seed(1), draws=3)
+        b = model.sample(images, boxes, 4, generator=torch.Generator().manual_seed(1), draws=3)
+    torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
 
 
 def test_a_failed_trace_is_logged_once_and_the_eager_unet_runs(monkeypatch, caplog):
@@ -74,7 +110,7 @@ def test_a_failed_trace_is_logged_once_and_the_eager_unet_runs(monkeypatch, capl
         ref = model(x, t, cond)
     for o in out:
         torch.testing.assert_close(o, ref, rtol=1e-5, atol=1e-6)
-    assert fast.unet._failed and sum("no TorchScript here" in r.getMessage() for r in caplog.records) == 1
+    assert fast.unet.body._failed and sum("no TorchScript here" in r.getMessage() for r in caplog.records) == 1
 
 
 @pytest.mark.parametrize("checkpoint", ["planner.pt", "planner-nobox.pt"])
