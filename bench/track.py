@@ -9,7 +9,8 @@ wall-clock dependence, so a seed gives the same episode for every tracker. Episo
 uses seed `--seed + i`. Writes `results.md`, `results.csv`, top-down trajectory plots (target and
 drone, target-invisible steps marked) and per-episode rewards to `--out`; `--trace` adds one CSV
 per episode (`traces/`: phase, IoU with the ground truth, visibility, range, bearing, similarity,
-confidence and action at every step), the first thing to read when an episode fails; `--failures`
+confidence and action at every step, and a closing row for the state the last action led to, with
+NaN actions), the first thing to read when an episode fails; `--failures`
 classifies each failed episode (`bench/failures.py`) into `failures.md` and draws its frames around
 the loss and a top-down view of target, drone and prediction into `failures/`. `--json` prints, last,
 `{"results": {TRACKER: {MAP: {"AR", "EL", "SR"}, ..., "overall": {...}}}, "steps_per_s": ...}`.
@@ -151,6 +152,8 @@ def run_episode(tracker: str, map_name: str, episode: int, seed: int, max_steps:
             res.rewards.append(float(reward))
             if terminated or truncated:
                 break
+        if trace:  # the state the last action led to: whether the episode ended with the target in view
+            res.trace.append(_trace_row(info["step"], policy, info, np.full(4, np.nan)))
         stats = world.episode_stats
     res.reward_sum, res.length, res.success = stats.reward_sum, stats.length, stats.success
     res.collisions, res.seconds = stats.collisions, time.perf_counter() - t0

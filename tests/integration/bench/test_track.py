@@ -38,9 +38,10 @@ def test_trace_writes_one_csv_per_episode_with_the_pipeline_state(tmp_path, caps
                "--jobs", "1", "--out", str(tmp_path), "--trace"])
     assert rc == 0
     rows = list(csv.DictReader((tmp_path / "traces" / "oavat-pid-simple_room-1000.csv").open()))
-    assert tuple(rows[0]) == TRACE_COLUMNS and len(rows) == 30
-    assert [int(r["step"]) for r in rows] == list(range(30))
-    assert rows[-1]["phase"] == "track" and float(rows[-1]["iou"]) > 0.3    # on the target in the open room
+    assert tuple(rows[0]) == TRACE_COLUMNS and len(rows) == 31     # 30 steps and the state they led to
+    assert [int(r["step"]) for r in rows] == list(range(31))
+    assert rows[-2]["phase"] == "track" and float(rows[-2]["iou"]) > 0.3    # on the target in the open room
+    assert all(r["v_forward"] == "nan" for r in rows[-1:]) and rows[-1]["visible"] == "1"   # no action after the last
     oracle = list(csv.DictReader((tmp_path / "traces" / "oracle-simple_room-1000.csv").open()))
     assert oracle[0]["phase"] == "-" and float(oracle[0]["iou"]) == -1.0    # no pipeline: state left blank
 
@@ -69,7 +70,7 @@ def test_oracle_trail_flies_sideways_onto_the_target_path_where_the_oracle_does_
     from bench.track import TRACE_COLUMNS, run_episode
 
     col = TRACE_COLUMNS.index("v_lateral")
-    lateral = {t: [float(row[col]) for row in run_episode(t, "complex_room", 0, 3000, 120, trace=True).trace]
+    lateral = {t: [float(row[col]) for row in run_episode(t, "complex_room", 0, 3000, 120, trace=True).trace[:-1]]
                for t in ("oracle", "oracle-trail")}
     assert all(v == 0.0 for v in lateral["oracle"])
     assert max(abs(v) for v in lateral["oracle-trail"]) > 0.1   # the walker turned: the trail leads sideways

@@ -74,3 +74,11 @@ def test_the_top_down_view_draws_paths_with_or_without_a_prediction():
     assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3 and image.std() > 10
     with pytest.raises(ValueError, match="same number"):
         topdown([wall], drone, target[:5], predicted, lost=20)
+
+
+def test_a_target_lost_on_the_last_step_is_classified_from_the_closing_row():
+    # bench.track closes each trace with the state the last action led to: an episode that ran its
+    # length but ended with the target out of view is read from that row, not from a visible one
+    rows = _rows(499, 1, theta_lost=40.0)
+    report = classify(rows)
+    assert report.lost_step == 498 and report.kind == "out_of_view" and report.theta_deg == 40.0
