@@ -83,3 +83,23 @@ def test_export_keeps_inference_weights_in_half_precision(tmp_path):
     for (k, a), (_, b) in zip(m.state_dict().items(), loaded.state_dict().items()):
         assert b.dtype == a.dtype, k  # cast back to the model's dtype on load
         torch.testing.assert_close(b, a, atol=2e-3, rtol=2e-3)
+
+
+def test_export_can_re_stamp_the_default_ddim_steps_in_place(tmp_path):
+    from bench.planner.export import export
+
+    m = TrajectoryDiffusion(TINY)
+    path = tmp_path / "ship.pt"
+    save_checkpoint(path, m, meta={"seed": 0})
+    export(path, path)
+    weights = read_checkpoint(path)["model"]
+    export(path, path, ddim_steps=2)
+    blob = read_checkpoint(path)
+    assert blob["config"].num_inference_steps == 2 and blob["config"].horizon == TINY.horizon
+    assert blob["meta"]["ddim_steps_changes"] == [{"from": TINY.num_inference_steps, "to": 2}]
+    assert blob["meta"]["seed"] == 0
+    for k, v in weights.items():
+        assert torch.equal(blob["model"][k], v), k   # the weights are untouched
+    with pytest.raises(ValueError, match="num_inference_steps"):
+        export(path, path, ddim_steps=0)
+    assert read_checkpoint(path)["config"].num_inference_steps == 2   # a refused change writes nothing
