@@ -115,6 +115,7 @@ class WorkersConfig:
     ortrack_model: str = "deit_tiny_patch16_224"  # ... its experiments/ortrack/<model>.yaml
     ortrack_weights: str = ""  # ... its checkpoint ("" = the checkout's own default place)
     planner_checkpoint: str = ""  # "" = the shipped checkpoint; "straight" = straight-line baseline
+    planner_ddim_steps: int = 0  # DDIM steps per plan; 0 = the checkpoint's own (latency ~ steps)
 
     def __post_init__(self) -> None:
         for w in self.enabled:
@@ -128,6 +129,9 @@ class WorkersConfig:
             raise ValueError(f"workers.descriptor must be hsv or dinov3, got {self.descriptor!r}")
         if self.tracker not in ("dcf", "ortrack"):
             raise ValueError(f"workers.tracker must be dcf or ortrack, got {self.tracker!r}")
+        if not 0 <= self.planner_ddim_steps <= 100:  # 100: the shipped models' training timesteps
+            raise ValueError(f"workers.planner_ddim_steps must be in [0, 100] (0: the checkpoint's own), "
+                             f"got {self.planner_ddim_steps}")
         # the weights are local files the user supplies: say so here, not in a worker restarted forever
         needs = [("segmenter_weights", self.segmenter == "yoloe", "workers.segmenter 'yoloe'"),
                  ("descriptor_weights", self.descriptor == "dinov3", "workers.descriptor 'dinov3'"),

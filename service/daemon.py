@@ -50,7 +50,8 @@ def worker_commands(cfg: ServiceConfig, segmenter: str) -> dict[str, list[str]]:
         "detection": ["--segmenter", segmenter] + (["--segmenter-weights", w.segmenter_weights]
                                                    if w.segmenter_weights else []) + descriptor,
         "tracking": descriptor + tracker,
-        "planner": ["--checkpoint", w.planner_checkpoint] if w.planner_checkpoint else [],
+        "planner": (["--checkpoint", w.planner_checkpoint] if w.planner_checkpoint else [])
+        + (["--ddim-steps", str(w.planner_ddim_steps)] if w.planner_ddim_steps else []),
     }
     return {name: worker_command(f"workers.{name}", cfg.vehicle, bus_args, extra[name])
             for name in cfg.workers.enabled}

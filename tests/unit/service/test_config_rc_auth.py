@@ -58,6 +58,16 @@ def test_worker_weights_must_exist_and_reach_the_workers(tmp_path):
         assert f"--descriptor dinov3 --descriptor-weights {w}" in joined, joined
 
 
+def test_the_planner_s_ddim_steps_reach_its_worker():
+    from service.daemon import worker_commands
+
+    assert "--ddim-steps" not in worker_commands(load_config(env={}), "ssd")["planner"]  # the checkpoint's own
+    argv = worker_commands(load_config(env={"OAVAT_WORKERS__PLANNER_DDIM_STEPS": "4"}), "ssd")["planner"]
+    assert argv[argv.index("--ddim-steps") + 1] == "4"
+    with pytest.raises(ValueError, match="planner_ddim_steps"):
+        load_config(env={}, overrides={"workers.planner_ddim_steps": -1})
+
+
 def test_missing_config_file(tmp_path):
     with pytest.raises(FileNotFoundError):
         load_config(tmp_path / "nope.toml", env={})
