@@ -245,7 +245,7 @@ class GroundStation:
             self._land_task = self._spawn(self._land(reason), "watchdog-land")  # one at a time
         if self._landing:  # while the drone lands nothing else is commanded
             source, action, reason = "land", np.zeros(4), "landing"
-        if not self.vehicle.flying or self._landing:
+        if not self.vehicle.flying:
             source, action = ("idle" if source in ("track", "plan") else source), np.zeros(4)
         rc = (0, 0, 0, 0)
         try:

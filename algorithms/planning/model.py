@@ -281,17 +281,10 @@ class TrajectoryDiffusion(nn.Module):
         sched = self.infer_scheduler
         sched.set_timesteps(steps, device=cond.device)
         stride = self.config.num_train_timesteps // sched.num_inference_steps
-        bind = getattr(self.unet, "bind", None)  # a U-Net that prepares for a fixed condition
-        if bind is not None:
-            denoise = bind(cond)
-
-            def predict(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-                return denoise(x.transpose(1, 2), t).transpose(1, 2)
-        else:
-            def predict(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-                return self(x, t, cond)
+        bind = getattr(self.unet, "bind", None)  # a U-Net that prepares once for a fixed condition
+        denoise = bind(cond) if bind is not None else (lambda x_bct, t: self.unet(x_bct, t, cond))
         for t in sched.timesteps:
-            eps = predict(x, t.expand(x.shape[0]))
+            eps = denoise(x.transpose(1, 2), t.expand(x.shape[0])).transpose(1, 2)
             out = sched.step(eps, t, x, eta=0.0)
             x = out.prev_sample
             if guide is not None:
