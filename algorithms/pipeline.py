@@ -50,6 +50,7 @@ import numpy as np
 
 from algorithms.control.close_look import CloseLook, CloseLookConfig
 from algorithms.control.follow import FollowConfig, FollowController
+from algorithms.control.peek import PeekConfig, PeekController, cross_speed, hidden_side_from_motion, partly_hidden
 from algorithms.control.trail import TrailConfig, TrailFollower
 from algorithms.perception.descriptor import Descriptor
 from algorithms.perception.distractors import DistractorConfig, DistractorMemory
@@ -185,6 +186,9 @@ class PipelineConfig:
     # target's own path (its breadcrumbs), follow distance behind, instead of cutting its corners
     # (algorithms/control/trail.py)
     trail: TrailConfig = field(default_factory=TrailConfig)
+    # TRACK / PREDICT: while the target is partly or wholly hidden, slide sideways away from the
+    # side it walked behind (algorithms/control/peek.py; off by default)
+    peek: PeekConfig = field(default_factory=PeekConfig)
 
     def __post_init__(self) -> None:
         if not -1.0 <= self.eta_s <= 1.0:
@@ -602,6 +606,9 @@ class OAVATPipeline:
         self.aspect = config.amodal_aspect_init    # w / h of the target's unoccluded box (see amodal_size)
         self.close_look = CloseLook(config.close_look)
         self.trail = TrailFollower(config.trail)
+        self.peek = PeekController(config.peek)
+        self._peek_mask: np.ndarray | None = None   # this step's target instance mask, for the peek
+        self._peek_expected: np.ndarray | None = None   # ... and the whole box expected before it
 
     @property
     def phase(self) -> Phase:
@@ -740,6 +747,10 @@ class OAVATPipeline:
         elif phase != Phase.TRACK or (self._n % cfg.detect_every == 0):
             det = self.detection.detect(image_rgb, aux)
         self._frame_det, self._frame_sim = det, None
+        self._peek_mask = None
+        self._peek_expected = None   # the whole box the world-frame filter expects, before this frame corrects it
+        if cfg.peek.enabled and ground is not None and ground.initialized:
+            self._peek_expected = ground.box(self.odometry, self.aspect)
         if cfg.amodal_features and phase == Phase.TRACK and det is not None and len(det):
             # the tracker's appearance term judges a target half hidden by a car on its visible
             # part too (else a re-acquisition from the amodal feature drops back to PREDICT);
@@ -843,6 +854,8 @@ class OAVATPipeline:
                     bearing_only = self._bearing_only(zg, image_rgb.shape[0])
                     ground.update(self.amodal(zg), conf, self.odometry, bearing_only=bearing_only)
                     self.trail.add(ground.position)
+                if j is not None:
+                    self._peek_mask = det.candidates[j].mask
                 if j is not None:   # gated: enhance only from a segmented instance, never a raw box
                     ema = self.detection.enhance(det.features[j], det, z, j)
                     self._learn_aspect(det, j, (image_rgb.shape[1], image_rgb.shape[0]))
@@ -897,6 +910,7 @@ class OAVATPipeline:
                     self.close_look.update(np.zeros((0, 4)), np.zeros(0), None, img_size)
             if res is not None and res.index is not None:
                 cand = det.candidates[res.index]
+                self._peek_mask = cand.mask
                 self.tracking.acquire(image_rgb, cand.box)
                 self._unassociated = 0
                 box_out, sim = cand.box.copy(), float(res.scores[res.index])
@@ -928,6 +942,21 @@ class OAVATPipeline:
         return StepResult(self.state.phase, box_out, conf, action, events, predicted_box, sim, ema,
                           0 if det is None else len(det), snapped, plan_box)
 
+    def _peek_side(self, phase: Phase) -> int | None:
+        """The side an obstacle hides the target from this frame (-1 left, +1 right, 0 none), or
+        None when there is nothing new to judge it by (see PeekController.update)."""
+        cfg, mask, expected, ground = self.config.peek, self._peek_mask, self._peek_expected, self.ground
+        if ground is None or not ground.initialized:
+            return None
+        if phase == Phase.TRACK:
+            if mask is None and self._frame_det is None:
+                return None   # no detection ran this frame: nothing new about what hides it
+            hidden = mask is None or expected is None or partly_hidden(mask, expected, cfg)
+        else:
+            hidden = True     # PREDICT: lost from view
+        cross = cross_speed(ground.position, ground.velocity, np.array([self.odometry.x, self.odometry.y]))
+        return hidden_side_from_motion(hidden, cross, cfg)
+
     def _act(self, image: np.ndarray, box: np.ndarray | None, predicted: np.ndarray | None,
              dt: float, plan_box: np.ndarray | None = None, bearing_only: bool = False) -> np.ndarray:
         """The command for this step; ``bearing_only``: in TRACK, ``box`` gives the target's column
@@ -943,7 +972,11 @@ class OAVATPipeline:
             action = self.controller.act(box if phase == Phase.TRACK else predicted, (w, h), dt)
             if self.ground is not None and self.ground.initialized:
                 action[1] = self.trail.lateral(self.odometry)
+            if self.peek.config.enabled:
+                cap = max(self.peek.config.speed_mps, abs(action[1]))
+                action[1] = float(np.clip(action[1] + self.peek.update(self._peek_side(phase), dt), -cap, cap))
             return action
+        self.peek.reset()
         if phase == Phase.PLAN and predicted is not None:
             if self.planner is not None:
                 nbox = normalize_box(predicted, w, h)

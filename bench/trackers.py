@@ -37,6 +37,9 @@
                      path, follow distance behind it, instead of cutting the corners it turns
                      (algorithms/control/trail.py; off by default)
     oracle-trail     the oracle with the same trail following, on the ground-truth positions
+    oavat-peek       TRACK / PREDICT: while the target is partly or wholly hidden, slide sideways
+                     away from the side it walked behind (algorithms/control/peek.py; off by default)
+    oracle-peek      the oracle with the same slide, on the ground truth's visibility and motion
     oavat-bearing    a too-wide box whose height restored from its width is more than 1.6 x off the
                      world-frame prediction's (a fragment, two people merged) corrects the filter's
                      bearing only, and the controller keeps the filter's range (PipelineConfig.
@@ -53,7 +56,7 @@
 
 A configuration whose parts do not exist yet (e.g. no planner checkpoint) is refused with
 `Unavailable`, never approximated. Each tracker is a policy: `reset(world, obs, info)`, then
-`act(obs, info) -> action (4,)`. Only `oracle`, `oracle-trail`, `oavat-true-trail` and
+`act(obs, info) -> action (4,)`. Only `oracle`, `oracle-trail`, `oracle-peek`, `oavat-true-trail` and
 `oavat-true-box` read the ground truth in `info`; the pipelines read `info["flown"]`, the drone's own
 measured motion (what a Tello's velocity telemetry gives), for their dead reckoning.
 """
@@ -109,6 +112,31 @@ class _OracleTrail(_Oracle):
         return a
 
 
+class _OraclePeek(_Oracle):
+    """The oracle's forward / vertical / yaw commands, with the lateral speed of
+    `algorithms.control.peek` on the ground truth: hidden is a visible fraction under the peek's
+    ``max_visible``, the side from the target's true motion across the line of sight."""
+
+    def reset(self, world, obs, info) -> None:
+        from algorithms.control.peek import PeekConfig, PeekController
+        self.peek = PeekController(PeekConfig(enabled=True))
+        self._prev: Optional[np.ndarray] = None
+        self._dt = float(world.config.dt)
+
+    def act(self, obs, info) -> np.ndarray:
+        from algorithms.control.peek import cross_speed, hidden_side_from_motion
+        a = self.policy.act(obs, info)
+        target = np.asarray(info["target_pose"][:2], dtype=np.float64)
+        side = None
+        if self._prev is not None:
+            hidden = float(info["visible_fraction"]) < self.peek.config.max_visible
+            cross = cross_speed(target, (target - self._prev) / self._dt, np.asarray(info["drone_pose"][:2]))
+            side = hidden_side_from_motion(hidden, cross, self.peek.config)
+        self._prev = target
+        a[1] = self.peek.update(side, self._dt)
+        return a
+
+
 def _true_trail_lateral(trail, info: dict) -> float:
     """Add the ground-truth target position to ``trail`` (a `TrailFollower`); its lateral speed
     (m/s, + = right) at the true drone pose."""
@@ -155,10 +183,11 @@ class _OAVAT:
                  plan_box_lead: Optional[float] = None, distractors: bool = True,
                  measured_motion: bool = True, scan_pursuit: bool = True, direct_when_clear: bool = False,
                  guidance: Optional["GuidanceConfig"] = None, close_look: bool = False,
-                 trail: bool = False, wide_box_range: str = "height") -> None:
+                 trail: bool = False, wide_box_range: str = "height", peek: bool = False) -> None:
         self.wide_box_range = wide_box_range   # what a too-wide box's restored height is trusted for
         self.close_look = close_look   # back off from a close, half-matching person while lost
         self.trail = trail   # keep to the target's own path (algorithms/control/trail.py)
+        self.peek = peek     # slide away from an edge cutting the target (algorithms/control/peek.py)
         self.measured_motion = measured_motion   # dead reckoning from info["flown"], not the commands
         self.augment, self.ema, self.kalman, self.planner_variant = augment, ema, kalman, planner
         self.distractors = distractors   # the distractor memory (algorithms/perception/distractors.py)
@@ -196,6 +225,7 @@ class _OAVAT:
                                   distractors=dataclasses.replace(base.distractors, enabled=self.distractors),
                                   close_look=dataclasses.replace(base.close_look, enabled=self.close_look),
                                   trail=dataclasses.replace(base.trail, enabled=self.trail),
+                                  peek=dataclasses.replace(base.peek, enabled=self.peek),
                                   wide_box_range=self.wide_box_range)
         if self.plan_box_lead is not None:
             cfg = dataclasses.replace(cfg, plan_box_lead=self.plan_box_lead)
@@ -297,6 +327,9 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
     "oavat-trail": ("TRACK / PREDICT keep to the target's own path, follow distance behind it",
                     lambda: _OAVAT(trail=True)),
     "oracle-trail": ("steers on ground truth, keeping to the target's own path", _OracleTrail),
+    "oavat-peek": ("TRACK / PREDICT slide away from the side the target walked behind while it is hidden",
+                   lambda: _OAVAT(peek=True)),
+    "oracle-peek": ("steers on ground truth, sliding away from the side the target walked behind", _OraclePeek),
     "oavat-bearing": ("a too-wide box off the prediction's size corrects the world-frame bearing only",
                       lambda: _OAVAT(wide_box_range="bearing")),
     "oavat-true-trail": ("diagnosis: TRACK / PREDICT lateral speed from the trail on ground truth",

@@ -77,6 +77,17 @@ def test_oracle_trail_flies_sideways_onto_the_target_path_where_the_oracle_does_
     assert max(abs(v) for v in lateral["oracle-trail"]) <= 1.0 + 1e-9   # TrailConfig.max_lateral_mps
 
 
+def test_oracle_peek_slides_away_only_while_the_target_is_partly_hidden():
+    from bench.track import TRACE_COLUMNS, run_episode
+
+    lat, vis = TRACE_COLUMNS.index("v_lateral"), TRACE_COLUMNS.index("visible_fraction")
+    trace = run_episode("oracle-peek", "complex_room", 0, 3000, 200, trace=True).trace[:-1]
+    # each row: the frame's visibility and the action taken on it; the slide is the peek's speed
+    assert all(float(r[lat]) == 0.0 for r in trace if float(r[vis]) >= 0.8)
+    slid = [abs(float(r[lat])) for r in trace if float(r[lat]) != 0.0]
+    assert slid and all(v == 1.0 for v in slid)   # PeekConfig.speed_mps; the walker went behind something
+
+
 def test_true_trail_diagnosis_steers_sideways_in_track_only_from_the_ground_truth():
     from bench.track import TRACE_COLUMNS, run_episode
 

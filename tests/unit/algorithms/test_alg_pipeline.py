@@ -464,3 +464,31 @@ def test_trail_following_adds_the_lateral_speed_toward_the_target_path(occl, ena
         assert all(v == pytest.approx(-max(-1.0, min(1.0, 1.5 * left))) for left, v in moved)
     else:
         assert all(r.action[1] == 0.0 for r in res)
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_peek_slides_away_from_the_side_the_target_walked_behind(occl, enabled):
+    """Lost behind the occluder (PREDICT), the drone slides at the peek's speed away from the side
+    the world-frame filter has the target crossing toward (algorithms/control/peek.py); off, 0."""
+    from algorithms.control.peek import PeekConfig, cross_speed
+
+    cfg = PipelineConfig(camera_hfov_deg=70.2, peek=PeekConfig(enabled=enabled, speed_mps=0.7))
+    p = OAVATPipeline(cfg, proto_of(occl), SEG, DESC)
+    lost = []   # (the filter's cross speed, m/s + = right; the command's v_lateral, + = right) in PREDICT
+    orig = p._act
+
+    def act(*a, **k):
+        out = orig(*a, **k)
+        if p.phase == Phase.PREDICT:
+            g = p.ground
+            lost.append((cross_speed(g.position, g.velocity, np.array([p.odometry.x, p.odometry.y])), out[1]))
+        return out
+
+    p._act = act
+    res = run(p, occl)
+    moving = [(c, v) for c, v in lost if abs(c) >= cfg.peek.min_cross_mps]
+    assert moving, "the target walked sideways behind the occluder: the filter should carry it across"
+    if enabled:
+        assert all(v == pytest.approx(-np.sign(c) * 0.7) for c, v in moving)
+    else:
+        assert all(r.action[1] == 0.0 for r in res)

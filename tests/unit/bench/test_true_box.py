@@ -93,3 +93,15 @@ def test_the_world_tuned_planners_are_named_configurations_with_their_own_checkp
         assert hook.planner.uses_box is (variant == "world") and hook.planner.critic is not None
         from bench.trackers import planner_checkpoint
         assert planner_checkpoint(variant).name == file
+
+
+def test_the_peek_is_off_by_default_and_a_named_configuration():
+    from bench.track import run_episode
+    seen = {}
+
+    def on_step(policy, info, obs):
+        seen[policy.peek] = policy.pipe.config.peek.enabled
+
+    for name in ("oavat-pid", "oavat-peek"):
+        run_episode(name, "parking_lot", 0, 1000, 2, on_step=on_step)
+    assert seen == {False: False, True: True}
