@@ -72,15 +72,16 @@ def test_guidance_is_off_by_default_and_a_named_configuration():
         assert pol._planner_factory(0.1).planner.guidance == GuidanceConfig(step_m2=0.15, iterations=2)
 
 
-def test_the_close_look_is_off_by_default_and_a_named_configuration():
+@pytest.mark.parametrize("name, part", [("oavat-close-look", "close_look"), ("oavat-peek", "peek")])
+def test_an_off_by_default_behaviour_is_a_named_configuration(name, part):
     from bench.track import run_episode
     seen = {}
 
     def on_step(policy, info, obs):
-        seen[policy.close_look] = policy.pipe.config.close_look.enabled
+        seen[getattr(policy, part)] = getattr(policy.pipe.config, part).enabled
 
-    for name in ("oavat-pid", "oavat-close-look"):
-        run_episode(name, "parking_lot", 0, 1000, 2, on_step=on_step)
+    for tracker in ("oavat-pid", name):
+        run_episode(tracker, "parking_lot", 0, 1000, 2, on_step=on_step)
     assert seen == {False: False, True: True}
 
 
@@ -94,14 +95,3 @@ def test_the_world_tuned_planners_are_named_configurations_with_their_own_checkp
         from bench.trackers import planner_checkpoint
         assert planner_checkpoint(variant).name == file
 
-
-def test_the_peek_is_off_by_default_and_a_named_configuration():
-    from bench.track import run_episode
-    seen = {}
-
-    def on_step(policy, info, obs):
-        seen[policy.peek] = policy.pipe.config.peek.enabled
-
-    for name in ("oavat-pid", "oavat-peek"):
-        run_episode(name, "parking_lot", 0, 1000, 2, on_step=on_step)
-    assert seen == {False: False, True: True}
