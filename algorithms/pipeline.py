@@ -854,9 +854,8 @@ class OAVATPipeline:
                     bearing_only = self._bearing_only(zg, image_rgb.shape[0])
                     ground.update(self.amodal(zg), conf, self.odometry, bearing_only=bearing_only)
                     self.trail.add(ground.position)
-                if j is not None:
-                    self._peek_mask = det.candidates[j].mask
                 if j is not None:   # gated: enhance only from a segmented instance, never a raw box
+                    self._peek_mask = det.candidates[j].mask
                     ema = self.detection.enhance(det.features[j], det, z, j)
                     self._learn_aspect(det, j, (image_rgb.shape[1], image_rgb.shape[0]))
                 elif det is not None and cfg.ema.gated:

@@ -187,7 +187,7 @@ class _OAVAT:
         self.wide_box_range = wide_box_range   # what a too-wide box's restored height is trusted for
         self.close_look = close_look   # back off from a close, half-matching person while lost
         self.trail = trail   # keep to the target's own path (algorithms/control/trail.py)
-        self.peek = peek     # slide away from an edge cutting the target (algorithms/control/peek.py)
+        self.peek = peek     # hidden, slide away from the side it walked behind (algorithms/control/peek.py)
         self.measured_motion = measured_motion   # dead reckoning from info["flown"], not the commands
         self.augment, self.ema, self.kalman, self.planner_variant = augment, ema, kalman, planner
         self.distractors = distractors   # the distractor memory (algorithms/perception/distractors.py)
