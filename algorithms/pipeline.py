@@ -607,7 +607,7 @@ class OAVATPipeline:
         self.close_look = CloseLook(config.close_look)
         self.trail = TrailFollower(config.trail)
         self.peek = PeekController(config.peek)
-        self._peek_mask: np.ndarray | None = None   # this step's target instance mask, for the peek
+        self._peek_box: np.ndarray | None = None    # this step's target instance box, for the peek
         self._peek_expected: np.ndarray | None = None   # ... and the whole box expected before it
 
     @property
@@ -747,7 +747,7 @@ class OAVATPipeline:
         elif phase != Phase.TRACK or (self._n % cfg.detect_every == 0):
             det = self.detection.detect(image_rgb, aux)
         self._frame_det, self._frame_sim = det, None
-        self._peek_mask = None
+        self._peek_box = None
         self._peek_expected = None   # the whole box the world-frame filter expects, before this frame corrects it
         if cfg.peek.enabled and ground is not None and ground.initialized:
             self._peek_expected = ground.box(self.odometry, self.aspect)
@@ -855,7 +855,7 @@ class OAVATPipeline:
                     ground.update(self.amodal(zg), conf, self.odometry, bearing_only=bearing_only)
                     self.trail.add(ground.position)
                 if j is not None:   # gated: enhance only from a segmented instance, never a raw box
-                    self._peek_mask = det.candidates[j].mask
+                    self._peek_box = det.candidates[j].box
                     ema = self.detection.enhance(det.features[j], det, z, j)
                     self._learn_aspect(det, j, (image_rgb.shape[1], image_rgb.shape[0]))
                 elif det is not None and cfg.ema.gated:
@@ -909,7 +909,7 @@ class OAVATPipeline:
                     self.close_look.update(np.zeros((0, 4)), np.zeros(0), None, img_size)
             if res is not None and res.index is not None:
                 cand = det.candidates[res.index]
-                self._peek_mask = cand.mask
+                self._peek_box = cand.box
                 self.tracking.acquire(image_rgb, cand.box)
                 self._unassociated = 0
                 box_out, sim = cand.box.copy(), float(res.scores[res.index])
@@ -944,13 +944,13 @@ class OAVATPipeline:
     def _peek_side(self, phase: Phase) -> int | None:
         """The side an obstacle hides the target from this frame (-1 left, +1 right, 0 none), or
         None when there is nothing new to judge it by (see PeekController.update)."""
-        cfg, mask, expected, ground = self.config.peek, self._peek_mask, self._peek_expected, self.ground
+        cfg, box, expected, ground = self.config.peek, self._peek_box, self._peek_expected, self.ground
         if ground is None or not ground.initialized:
             return None
         if phase == Phase.TRACK:
-            if mask is None and self._frame_det is None:
+            if box is None and self._frame_det is None:
                 return None   # no detection ran this frame: nothing new about what hides it
-            hidden = mask is None or expected is None or partly_hidden(mask, expected, cfg)
+            hidden = box is None or expected is None or partly_hidden(box, expected, cfg)
         else:
             hidden = True     # PREDICT: lost from view
         cross = cross_speed(ground.position, ground.velocity, np.array([self.odometry.x, self.odometry.y]))

@@ -6,7 +6,7 @@ lets the edge come between them. Sliding the drone the other way swings the line
 that edge: with the edge at distance d and the target at D, a sideways step s moves the line of
 sight at the edge by s (1 - d / D). The side comes from the target's motion across the line of
 sight (the world-frame filter's velocity, ``cross_speed``): it walks behind the obstacle on the
-side it walks toward. "Hidden" is the target's instance mask narrower or shorter than
+side it walks toward. "Hidden" is the target's instance box narrower or shorter than
 ``max_visible`` x the box the filter expects (``partly_hidden``), no instance under the tracker,
 or the target lost (PREDICT).
 
@@ -32,7 +32,7 @@ class PeekConfig:
     enabled: bool = False          # off by default (algorithms/README.md, thirty-third round)
     speed_mps: float = 1.0         # lateral speed while the target is hidden on one side (m/s)
     min_cross_mps: float = 0.2     # slower across the line of sight than this: no side, no slide
-    max_visible: float = 0.8       # a mask narrower or shorter than this x the expected box is partly hidden
+    max_visible: float = 0.8       # an instance box narrower or shorter than this x the expected one is partly hidden
     memory_s: float = 1.0          # with nothing new to look at (no detection this frame), keep the last slide (s)
 
     def __post_init__(self) -> None:
@@ -46,21 +46,16 @@ class PeekConfig:
             raise ValueError(f"PeekConfig.memory_s must be >= 0, got {self.memory_s!r}")
 
 
-def partly_hidden(mask: np.ndarray, expected: np.ndarray, config: PeekConfig | None = None) -> bool:
-    """Whether the target's visible mask (H, W) bool is narrower or shorter than ``max_visible``
-    x the expected whole box (4,) [cx, cy, w, h] px (an obstacle cuts a side, or the legs); an
-    empty mask is hidden."""
+def partly_hidden(box: np.ndarray, expected: np.ndarray, config: PeekConfig | None = None) -> bool:
+    """Whether the target's visible instance box (4,) [cx, cy, w, h] px is narrower or shorter
+    than ``max_visible`` x the expected whole box (4,) (an obstacle cuts a side, or the legs).
+    Boxes only, so it works for segmenters with masks and detectors without alike."""
     cfg = config or PeekConfig()
-    m = np.asarray(mask, dtype=bool)
-    if m.ndim != 2:
-        raise ValueError(f"mask must be (H, W), got shape {m.shape}")
-    e = np.asarray(expected, dtype=np.float64).reshape(-1)
-    if e.shape != (4,) or not np.all(np.isfinite(e)):
-        raise ValueError(f"expected must be a finite [cx, cy, w, h] box, got {expected!r}")
-    rows, cols = np.flatnonzero(np.any(m, axis=1)), np.flatnonzero(np.any(m, axis=0))
-    if rows.size == 0:
-        return True
-    return bool(cols[-1] - cols[0] + 1 < cfg.max_visible * e[2] or rows[-1] - rows[0] + 1 < cfg.max_visible * e[3])
+    b, e = (np.asarray(v, dtype=np.float64).reshape(-1) for v in (box, expected))
+    for name, v in (("box", b), ("expected", e)):
+        if v.shape != (4,) or not np.all(np.isfinite(v)):
+            raise ValueError(f"{name} must be a finite [cx, cy, w, h] box, got {v!r}")
+    return bool(b[2] < cfg.max_visible * e[2] or b[3] < cfg.max_visible * e[3])
 
 
 def cross_speed(position: np.ndarray, velocity: np.ndarray, drone_xy: np.ndarray) -> float:

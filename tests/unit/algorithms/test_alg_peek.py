@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from algorithms.control.peek import PeekConfig, PeekController, cross_speed, hidden_side_from_motion, partly_hidden
+from algorithms.types import box_from_mask
 
 
 def _person(h: int = 70, top: int = 20, cx: int = 80) -> np.ndarray:
@@ -20,20 +21,19 @@ def _person(h: int = 70, top: int = 20, cx: int = 80) -> np.ndarray:
     return m
 
 
-def test_partly_hidden_compares_the_mask_with_the_expected_box() -> None:
+def test_partly_hidden_compares_the_instance_box_with_the_expected_box() -> None:
     expected = np.array([80.0, 55.0, 25.0, 70.0])
-    assert not partly_hidden(_person(), expected)
+    assert not partly_hidden(box_from_mask(_person()), expected)
     legs = _person()
     legs[60:, :] = False                     # a car hides the legs: shorter than 0.8 x 70 px
-    assert partly_hidden(legs, expected)
+    assert partly_hidden(box_from_mask(legs), expected)
     side = _person()
     side[:, :84] = False                     # narrower than 0.8 x 25 px
-    assert partly_hidden(side, expected)
-    assert partly_hidden(np.zeros((120, 160), bool), expected)
-    with pytest.raises(ValueError, match="mask"):
-        partly_hidden(np.zeros(10, bool), expected)
+    assert partly_hidden(box_from_mask(side), expected)
+    with pytest.raises(ValueError, match="box"):
+        partly_hidden(np.zeros(3), expected)
     with pytest.raises(ValueError, match="expected"):
-        partly_hidden(_person(), np.array([80.0, np.nan, 25.0, 70.0]))
+        partly_hidden(box_from_mask(_person()), np.array([80.0, np.nan, 25.0, 70.0]))
 
 
 def test_cross_speed_and_the_side_the_target_walks_behind() -> None:
