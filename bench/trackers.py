@@ -265,6 +265,89 @@ class _OAVATTrueTrail(_OAVAT):
         return a
 
 
+class _OAVATOracleWhen(_OAVAT):
+    """Diagnosis: the full pipeline runs every step (its state goes on from what is flown), but on
+    the steps ``when`` picks a guide flies instead. ``when`` is "hidden" (the target's true visible
+    fraction under the peek's ``max_visible``), "long" (the target truly out of sight, visible
+    fraction under 0.2, for ``LONG_HIDDEN_STEPS`` steps or more), "onset" (hidden, but not yet
+    long), "lost" (the pipeline is not in TRACK) or "cue" (the pipeline's own judgement of the
+    onset: PREDICT, or TRACK with the peek's partly-hidden box test; its peek runs at speed 0 so
+    that it judges without sliding). ``guide``
+    is "truth" (the oracle-peek, `_OraclePeek`) or "filter" (the same control law on the pipeline's
+    world-frame filter: P on its range and bearing, the peek's side from its velocity)."""
+
+    LONG_HIDDEN_STEPS = 10   # 1 s at the simulator's 0.1 s step: the coasting's error passes ~1 m
+
+    def __init__(self, when: str, guide: str = "truth") -> None:
+        if when not in ("hidden", "long", "onset", "lost", "cue"):
+            raise ValueError(f"when must be 'hidden', 'long', 'onset', 'lost' or 'cue', got {when!r}")
+        if guide not in ("truth", "filter"):
+            raise ValueError(f"guide must be 'truth' or 'filter', got {guide!r}")
+        super().__init__(peek=when == "cue")
+        self.when, self.guide = when, guide
+
+    def reset(self, world, obs, info) -> None:
+        from algorithms.control.peek import PeekConfig, PeekController
+        super().reset(world, obs, info)
+        self.oracle = _OraclePeek()
+        self.oracle.reset(world, obs, info)
+        self.filter_peek = PeekController(PeekConfig(enabled=True))
+        self._dt = float(world.config.dt)
+        self._cue, self._out_of_sight = False, 0
+        if self.when == "cue":
+            self.pipe.peek = PeekController(PeekConfig(enabled=True, speed_mps=0.0))
+
+    def _pipeline_hidden(self) -> bool:
+        from algorithms.control.peek import partly_hidden
+        from algorithms.tracking.state_machine import Phase
+        pipe = self.pipe
+        phase = pipe.state.phase
+        if phase is Phase.PREDICT:
+            self._cue = True
+        elif phase is Phase.TRACK:
+            box, expected = pipe._peek_box, pipe._peek_expected
+            if not (box is None and pipe._frame_det is None):   # else no detection ran: keep the last
+                self._cue = box is None or expected is None or partly_hidden(box, expected, pipe.config.peek)
+        else:
+            self._cue = False
+        return self._cue
+
+    def _filter_guide(self, fallback: np.ndarray) -> np.ndarray:
+        from algorithms.control.peek import cross_speed, hidden_side_from_motion
+        ground, odom = self.pipe.ground, self.pipe.odometry
+        if ground is None or not ground.initialized:
+            return fallback
+        fwd, left = odom.to_body(ground.position)
+        rho, theta = math.hypot(fwd, left), math.atan2(-left, fwd)
+        law = self.oracle.policy
+        cross = cross_speed(ground.position, ground.velocity, np.array([odom.x, odom.y]))
+        side = hidden_side_from_motion(True, cross, self.filter_peek.config)
+        return np.array([law.k_rho * (rho - law.d_star), self.filter_peek.update(side, self._dt),
+                         fallback[2], law.k_theta * theta])
+
+    def act(self, obs, info) -> np.ndarray:
+        from algorithms.tracking.state_machine import Phase
+        a = np.array(super().act(obs, info), dtype=np.float64)
+        guide = self.oracle.act(obs, info)   # every step, so its motion estimate stays current
+        vf = float(info["visible_fraction"])
+        self._out_of_sight = self._out_of_sight + 1 if vf < 0.2 else 0
+        long = self._out_of_sight >= self.LONG_HIDDEN_STEPS
+        if self.when == "hidden":
+            take = vf < self.oracle.peek.config.max_visible
+        elif self.when == "long":
+            take = long
+        elif self.when == "onset":
+            take = vf < self.oracle.peek.config.max_visible and not long
+        elif self.when == "cue":
+            take = self._pipeline_hidden()
+        else:
+            take = self.pipe.state.phase is not Phase.TRACK
+        if not take:
+            self.filter_peek.reset()
+            return a
+        return guide if self.guide == "truth" else self._filter_guide(a)
+
+
 def _guidance():
     from algorithms.planning.planner import GuidanceConfig
     return GuidanceConfig(step_m2=0.15, iterations=2)
@@ -334,6 +417,20 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
                       lambda: _OAVAT(wide_box_range="bearing")),
     "oavat-true-trail": ("diagnosis: TRACK / PREDICT lateral speed from the trail on ground truth",
                          _OAVATTrueTrail),
+    "oavat-oracle-hidden": ("diagnosis: the oracle-peek flies while the target is truly partly hidden",
+                            lambda: _OAVATOracleWhen("hidden")),
+    "oavat-oracle-long": ("diagnosis: the oracle-peek flies once the target has been out of sight for 1 s",
+                          lambda: _OAVATOracleWhen("long")),
+    "oavat-oracle-lost": ("diagnosis: the oracle-peek flies whenever the pipeline is not in TRACK",
+                          lambda: _OAVATOracleWhen("lost")),
+    "oavat-filter-hidden": ("diagnosis: the oracle-peek's law on the pipeline's filter while the target is truly partly hidden",
+                            lambda: _OAVATOracleWhen("hidden", "filter")),
+    "oavat-oracle-onset": ("diagnosis: the oracle-peek flies while the target goes out of sight (partly hidden, or out of sight under 1 s)",
+                           lambda: _OAVATOracleWhen("onset")),
+    "oavat-filter-onset": ("diagnosis: the oracle-peek's law on the pipeline's filter over the same true onset",
+                           lambda: _OAVATOracleWhen("onset", "filter")),
+    "oavat-filter-cue": ("diagnosis: the oracle-peek's law on the pipeline's filter while the pipeline judges the target going out of sight",
+                         lambda: _OAVATOracleWhen("cue", "filter")),
     "oavat-true-box": ("diagnosis: planner conditioned on the ground-truth box", lambda: _OAVAT(true_box=True)),
     "oavat-guided": ("planner draws guided off the critic's predicted obstacles while sampling",
                      lambda: _OAVAT(guidance=_guidance())),

@@ -1,0 +1,130 @@
+"""The hand-over diagnoses (bench/trackers.py `_OAVATOracleWhen`): the pipeline runs every step,
+and on the steps its trigger picks a guide's command is returned instead of the pipeline's."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from bench.trackers import TRACKERS, _OAVATOracleWhen, make_tracker
+from sim import OraclePolicy, TrackingWorld, WorldConfig
+
+
+@pytest.fixture(scope="module")
+def world():
+    with TrackingWorld(WorldConfig(map_name="parking_lot", seed=1000, max_steps=20)) as w:
+        yield w
+
+
+def _start(world, name):
+    obs, info = world.reset(1000)
+    policy = make_tracker(name)
+    policy.reset(world, obs, info)
+    return policy, obs, info
+
+
+def test_the_truth_flies_only_while_the_target_is_truly_partly_hidden(world):
+    policy, obs, info = _start(world, "oavat-oracle-hidden")
+    a = policy.act(obs, dict(info, visible_fraction=1.0))
+    assert np.array_equal(a, policy.last.action), "in full view the pipeline's own command"
+    obs, *_, info = world.step(a)
+    hidden = dict(info, visible_fraction=0.3)
+    a = policy.act(obs, hidden)
+    law = OraclePolicy().act(obs, hidden)
+    assert a[[0, 2, 3]] == pytest.approx(law[[0, 2, 3]]), "hidden: the ground-truth P law"
+    assert not np.allclose(a, policy.last.action)
+
+
+def test_the_long_trigger_waits_for_a_second_out_of_sight(world):
+    policy, obs, info = _start(world, "oavat-oracle-long")
+    for k in range(1, _OAVATOracleWhen.LONG_HIDDEN_STEPS + 1):
+        gone = dict(info, visible_fraction=0.1)
+        a = policy.act(obs, gone)
+        if k < _OAVATOracleWhen.LONG_HIDDEN_STEPS:
+            assert np.array_equal(a, policy.last.action), f"step {k}: not out of sight long enough"
+        else:
+            assert a[[0, 2, 3]] == pytest.approx(OraclePolicy().act(obs, gone)[[0, 2, 3]])
+        obs, *_, info = world.step(a)
+    a = policy.act(obs, dict(info, visible_fraction=0.5))
+    assert np.array_equal(a, policy.last.action), "back in sight: the count starts again"
+
+
+def test_the_onset_trigger_hands_back_after_a_second_out_of_sight(world):
+    policy, obs, info = _start(world, "oavat-oracle-onset")
+    for k in range(1, _OAVATOracleWhen.LONG_HIDDEN_STEPS + 1):
+        gone = dict(info, visible_fraction=0.1)
+        a = policy.act(obs, gone)
+        if k < _OAVATOracleWhen.LONG_HIDDEN_STEPS:
+            assert a[[0, 2, 3]] == pytest.approx(OraclePolicy().act(obs, gone)[[0, 2, 3]]), f"step {k}"
+        else:
+            assert np.array_equal(a, policy.last.action), "out of sight for 1 s: the pipeline again"
+        obs, *_, info = world.step(a)
+
+
+def test_the_lost_trigger_follows_the_pipeline_phase(world):
+    from algorithms.tracking.state_machine import Phase
+    policy, obs, info = _start(world, "oavat-oracle-lost")
+    for _ in range(3):
+        a = policy.act(obs, info)
+        if policy.pipe.state.phase is Phase.TRACK:
+            assert np.array_equal(a, policy.last.action)
+        else:
+            assert a[[0, 3]] == pytest.approx(OraclePolicy().act(obs, info)[[0, 3]])
+        obs, *_, info = world.step(a)
+
+
+def test_the_filter_guide_steers_the_same_law_on_the_pipelines_own_estimate(world):
+    policy, obs, info = _start(world, "oavat-filter-hidden")
+    for _ in range(3):   # the world-frame filter starts on the first confident frames
+        a = policy.act(obs, dict(info, visible_fraction=1.0))
+        obs, *_, info = world.step(a)
+    a = policy.act(obs, dict(info, visible_fraction=0.0))
+    ground, odom = policy.pipe.ground, policy.pipe.odometry
+    assert ground is not None and ground.initialized
+    fwd, left = odom.to_body(ground.position)
+    law = OraclePolicy()
+    assert a[0] == pytest.approx(law.k_rho * (math.hypot(fwd, left) - law.d_star))
+    assert a[3] == pytest.approx(law.k_theta * math.atan2(-left, fwd))
+    assert a[2] == pytest.approx(policy.last.action[2]), "altitude stays the pipeline's"
+
+
+def test_the_cue_trigger_judges_without_sliding(world):
+    policy, obs, info = _start(world, "oavat-filter-cue")
+    assert policy.pipe.config.peek.enabled and policy.pipe.peek.config.speed_mps == 0.0
+    for _ in range(3):
+        a = policy.act(obs, info)
+        assert np.all(np.isfinite(a))
+        obs, *_, info = world.step(a)
+
+
+def test_bad_triggers_and_guides_are_named():
+    assert {"oavat-oracle-hidden", "oavat-oracle-long", "oavat-oracle-onset", "oavat-filter-onset", "oavat-oracle-lost", "oavat-filter-hidden", "oavat-filter-cue"} <= set(TRACKERS)
+    with pytest.raises(ValueError, match="when"):
+        _OAVATOracleWhen("sometimes")
+    with pytest.raises(ValueError, match="guide"):
+        _OAVATOracleWhen("hidden", "map")
+
+
+def test_the_cue_is_the_onset_only_and_keeps_its_judgement_on_frames_without_detection():
+    from types import SimpleNamespace
+
+    from algorithms.control.peek import PeekConfig
+    from algorithms.tracking.state_machine import Phase
+    policy = _OAVATOracleWhen("cue", "filter")
+    policy._cue = False
+    whole = np.array([100.0, 100.0, 40.0, 100.0])
+
+    def judge(phase, box=None, detected=True):
+        policy.pipe = SimpleNamespace(state=SimpleNamespace(phase=phase), _peek_box=box, _peek_expected=whole,
+                                      _frame_det=object() if detected else None,
+                                      config=SimpleNamespace(peek=PeekConfig(enabled=True)))
+        return policy._pipeline_hidden()
+
+    assert judge(Phase.TRACK, whole) is False
+    assert judge(Phase.TRACK, np.array([100.0, 100.0, 20.0, 100.0])) is True, "half its width: partly hidden"
+    assert judge(Phase.TRACK, None, detected=False) is True, "no detection ran: the last judgement stands"
+    assert judge(Phase.TRACK, None) is True, "detections, none of them the target"
+    assert judge(Phase.PREDICT) is True
+    assert judge(Phase.PLAN) is False, "out of sight for long: the planner's"
+    assert judge(Phase.DETECT) is False
