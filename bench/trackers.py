@@ -267,14 +267,16 @@ class _OAVATTrueTrail(_OAVAT):
 
 class _OAVATOracleWhen(_OAVAT):
     """Diagnosis: the full pipeline runs every step (its state goes on from what is flown), but on
-    the steps ``when`` picks a guide flies instead. ``when`` is "hidden" (the target's true visible
-    fraction under the peek's ``max_visible``), "long" (the target truly out of sight, visible
-    fraction under 0.2, for ``LONG_HIDDEN_STEPS`` steps or more), "onset" (hidden, but not yet
-    long), "lost" (the pipeline is not in TRACK) or "cue" (the pipeline's own judgement of the
-    onset: PREDICT, or TRACK with the peek's partly-hidden box test; its peek runs at speed 0 so
-    that it judges without sliding). ``guide``
-    is "truth" (the oracle-peek, `_OraclePeek`) or "filter" (the same control law on the pipeline's
-    world-frame filter: P on its range and bearing, the peek's side from its velocity)."""
+    the steps ``when`` picks a guide flies instead (algorithms/README.md, thirty-fourth round).
+
+    ``when``: "hidden" (the target's true visible fraction under the peek's ``max_visible``);
+    "long" (truly out of sight, under the SR metric's visibility threshold, for
+    ``LONG_HIDDEN_STEPS`` steps or more); "onset" (hidden, not yet long); "lost" (the pipeline is
+    not in TRACK); "cue" (the pipeline's own judgement of the onset: PREDICT, or TRACK with the
+    peek's partly-hidden box test, read from the pipeline's step state; its peek runs at speed 0 so
+    that it judges without sliding). ``guide``: "truth" (the oracle-peek, `_OraclePeek`) or
+    "filter" (the same control law on the pipeline's world-frame filter: P on its range and
+    bearing, the peek's side from its velocity, the pipeline's altitude command)."""
 
     LONG_HIDDEN_STEPS = 10   # 1 s at the simulator's 0.1 s step: the coasting's error passes ~1 m
 
@@ -294,6 +296,7 @@ class _OAVATOracleWhen(_OAVAT):
         self.filter_peek = PeekController(PeekConfig(enabled=True))
         self._dt = float(world.config.dt)
         self._cue, self._out_of_sight = False, 0
+        self._in_sight = float(world.metrics_cfg.visible_fraction_threshold)   # the SR metric's (0.2)
         if self.when == "cue":
             self.pipe.peek = PeekController(PeekConfig(enabled=True, speed_mps=0.0))
 
@@ -330,14 +333,15 @@ class _OAVATOracleWhen(_OAVAT):
         a = np.array(super().act(obs, info), dtype=np.float64)
         guide = self.oracle.act(obs, info)   # every step, so its motion estimate stays current
         vf = float(info["visible_fraction"])
-        self._out_of_sight = self._out_of_sight + 1 if vf < 0.2 else 0
-        long = self._out_of_sight >= self.LONG_HIDDEN_STEPS
+        self._out_of_sight = self._out_of_sight + 1 if vf < self._in_sight else 0
+        gone_long = self._out_of_sight >= self.LONG_HIDDEN_STEPS
+        hidden = vf < self.oracle.peek.config.max_visible
         if self.when == "hidden":
-            take = vf < self.oracle.peek.config.max_visible
+            take = hidden
         elif self.when == "long":
-            take = long
+            take = gone_long
         elif self.when == "onset":
-            take = vf < self.oracle.peek.config.max_visible and not long
+            take = hidden and not gone_long
         elif self.when == "cue":
             take = self._pipeline_hidden()
         else:
@@ -419,17 +423,17 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
                          _OAVATTrueTrail),
     "oavat-oracle-hidden": ("diagnosis: the oracle-peek flies while the target is truly partly hidden",
                             lambda: _OAVATOracleWhen("hidden")),
+    "oavat-oracle-onset": ("diagnosis: the oracle-peek flies while the target goes out of sight (hidden, not yet 1 s)",
+                           lambda: _OAVATOracleWhen("onset")),
     "oavat-oracle-long": ("diagnosis: the oracle-peek flies once the target has been out of sight for 1 s",
                           lambda: _OAVATOracleWhen("long")),
     "oavat-oracle-lost": ("diagnosis: the oracle-peek flies whenever the pipeline is not in TRACK",
                           lambda: _OAVATOracleWhen("lost")),
-    "oavat-filter-hidden": ("diagnosis: the oracle-peek's law on the pipeline's filter while the target is truly partly hidden",
+    "oavat-filter-hidden": ("diagnosis: the oracle-peek's law on the pipeline's filter while truly partly hidden",
                             lambda: _OAVATOracleWhen("hidden", "filter")),
-    "oavat-oracle-onset": ("diagnosis: the oracle-peek flies while the target goes out of sight (partly hidden, or out of sight under 1 s)",
-                           lambda: _OAVATOracleWhen("onset")),
-    "oavat-filter-onset": ("diagnosis: the oracle-peek's law on the pipeline's filter over the same true onset",
+    "oavat-filter-onset": ("diagnosis: the oracle-peek's law on the pipeline's filter over the true onset",
                            lambda: _OAVATOracleWhen("onset", "filter")),
-    "oavat-filter-cue": ("diagnosis: the oracle-peek's law on the pipeline's filter while the pipeline judges the target going out of sight",
+    "oavat-filter-cue": ("diagnosis: the oracle-peek's law on the pipeline's filter over its own onset cue",
                          lambda: _OAVATOracleWhen("cue", "filter")),
     "oavat-true-box": ("diagnosis: planner conditioned on the ground-truth box", lambda: _OAVAT(true_box=True)),
     "oavat-guided": ("planner draws guided off the critic's predicted obstacles while sampling",
