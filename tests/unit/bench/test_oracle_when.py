@@ -36,30 +36,26 @@ def test_the_truth_flies_only_while_the_target_is_truly_partly_hidden(world):
     assert not np.allclose(a, policy.last.action)
 
 
-def test_the_long_trigger_waits_for_a_second_out_of_sight(world):
-    policy, obs, info = _start(world, "oavat-oracle-long")
+def _is_the_oracles(a, obs, info):
+    return a[[0, 2, 3]] == pytest.approx(OraclePolicy().act(obs, info)[[0, 2, 3]])
+
+
+@pytest.mark.parametrize("name, early", [("oavat-oracle-long", False), ("oavat-oracle-onset", True)])
+def test_long_and_onset_split_the_hidden_steps_at_a_second_out_of_sight(world, name, early):
+    """The long trigger takes over after LONG_HIDDEN_STEPS out of sight, the onset one up to then."""
+    policy, obs, info = _start(world, name)
     for k in range(1, _OAVATOracleWhen.LONG_HIDDEN_STEPS + 1):
         gone = dict(info, visible_fraction=0.1)
         a = policy.act(obs, gone)
-        if k < _OAVATOracleWhen.LONG_HIDDEN_STEPS:
-            assert np.array_equal(a, policy.last.action), f"step {k}: not out of sight long enough"
+        oracle_now = early if k < _OAVATOracleWhen.LONG_HIDDEN_STEPS else not early
+        if oracle_now:
+            assert _is_the_oracles(a, obs, gone), f"step {k}"
         else:
-            assert a[[0, 2, 3]] == pytest.approx(OraclePolicy().act(obs, gone)[[0, 2, 3]])
+            assert np.array_equal(a, policy.last.action), f"step {k}"
         obs, *_, info = world.step(a)
-    a = policy.act(obs, dict(info, visible_fraction=0.5))
-    assert np.array_equal(a, policy.last.action), "back in sight: the count starts again"
-
-
-def test_the_onset_trigger_hands_back_after_a_second_out_of_sight(world):
-    policy, obs, info = _start(world, "oavat-oracle-onset")
-    for k in range(1, _OAVATOracleWhen.LONG_HIDDEN_STEPS + 1):
-        gone = dict(info, visible_fraction=0.1)
-        a = policy.act(obs, gone)
-        if k < _OAVATOracleWhen.LONG_HIDDEN_STEPS:
-            assert a[[0, 2, 3]] == pytest.approx(OraclePolicy().act(obs, gone)[[0, 2, 3]]), f"step {k}"
-        else:
-            assert np.array_equal(a, policy.last.action), "out of sight for 1 s: the pipeline again"
-        obs, *_, info = world.step(a)
+    half = dict(info, visible_fraction=0.5)   # back in sight, still partly hidden: the count starts again
+    a = policy.act(obs, half)
+    assert _is_the_oracles(a, obs, half) if early else np.array_equal(a, policy.last.action)
 
 
 def test_the_lost_trigger_follows_the_pipeline_phase(world):
