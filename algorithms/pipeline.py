@@ -941,20 +941,29 @@ class OAVATPipeline:
         return StepResult(self.state.phase, box_out, conf, action, events, predicted_box, sim, ema,
                           0 if det is None else len(det), snapped, plan_box)
 
+    def peek_hidden(self, phase: Phase) -> bool | None:
+        """Whether the target is partly or wholly hidden this step, as the peek judges it (needs
+        ``config.peek.enabled``): in TRACK its instance box against the whole box the world-frame
+        filter expected (no instance under the tracker box: hidden), None when no detection ran
+        (nothing new); in any other phase True (lost from view). Reads this step's state only."""
+        if phase != Phase.TRACK:
+            return True
+        box, expected = self._peek_box, self._peek_expected
+        if box is None and self._frame_det is None:
+            return None
+        return box is None or expected is None or partly_hidden(box, expected, self.config.peek)
+
     def _peek_side(self, phase: Phase) -> int | None:
         """The side an obstacle hides the target from this frame (-1 left, +1 right, 0 none), or
         None when there is nothing new to judge it by (see PeekController.update)."""
-        cfg, box, expected, ground = self.config.peek, self._peek_box, self._peek_expected, self.ground
+        ground = self.ground
         if ground is None or not ground.initialized:
             return None
-        if phase == Phase.TRACK:
-            if box is None and self._frame_det is None:
-                return None   # no detection ran this frame: nothing new about what hides it
-            hidden = box is None or expected is None or partly_hidden(box, expected, cfg)
-        else:
-            hidden = True     # PREDICT: lost from view
+        hidden = self.peek_hidden(phase)
+        if hidden is None:
+            return None
         cross = cross_speed(ground.position, ground.velocity, np.array([self.odometry.x, self.odometry.y]))
-        return hidden_side_from_motion(hidden, cross, cfg)
+        return hidden_side_from_motion(hidden, cross, self.config.peek)
 
     def _act(self, image: np.ndarray, box: np.ndarray | None, predicted: np.ndarray | None,
              dt: float, plan_box: np.ndarray | None = None, bearing_only: bool = False) -> np.ndarray:

@@ -273,7 +273,7 @@ class _OAVATOracleWhen(_OAVAT):
     "long" (truly out of sight, under the SR metric's visibility threshold, for
     ``LONG_HIDDEN_STEPS`` steps or more); "onset" (hidden, not yet long); "lost" (the pipeline is
     not in TRACK); "cue" (the pipeline's own judgement of the onset: PREDICT, or TRACK with the
-    peek's partly-hidden box test, read from the pipeline's step state; its peek runs at speed 0 so
+    peek's partly-hidden box test, `OAVATPipeline.peek_hidden`; its peek runs at speed 0 so
     that it judges without sliding). ``guide``: "truth" (the oracle-peek, `_OraclePeek`) or
     "filter" (the same control law on the pipeline's world-frame filter: P on its range and
     bearing, the peek's side from its velocity, the pipeline's altitude command)."""
@@ -301,16 +301,12 @@ class _OAVATOracleWhen(_OAVAT):
             self.pipe.peek = PeekController(PeekConfig(enabled=True, speed_mps=0.0))
 
     def _pipeline_hidden(self) -> bool:
-        from algorithms.control.peek import partly_hidden
         from algorithms.tracking.state_machine import Phase
-        pipe = self.pipe
-        phase = pipe.state.phase
-        if phase is Phase.PREDICT:
-            self._cue = True
-        elif phase is Phase.TRACK:
-            box, expected = pipe._peek_box, pipe._peek_expected
-            if not (box is None and pipe._frame_det is None):   # else no detection ran: keep the last
-                self._cue = box is None or expected is None or partly_hidden(box, expected, pipe.config.peek)
+        phase = self.pipe.state.phase
+        if phase in (Phase.TRACK, Phase.PREDICT):
+            hidden = self.pipe.peek_hidden(phase)
+            if hidden is not None:   # None: no detection ran this step, the last judgement stands
+                self._cue = hidden
         else:
             self._cue = False
         return self._cue

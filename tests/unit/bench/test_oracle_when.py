@@ -102,24 +102,24 @@ def test_bad_triggers_and_guides_are_named():
         _OAVATOracleWhen("hidden", "map")
 
 
-def test_the_cue_is_the_onset_only_and_keeps_its_judgement_on_frames_without_detection():
+def test_the_cue_is_the_onset_only_and_keeps_its_judgement_on_frames_without_detection(world):
     from types import SimpleNamespace
 
-    from algorithms.control.peek import PeekConfig
     from algorithms.tracking.state_machine import Phase
-    policy = _OAVATOracleWhen("cue", "filter")
-    policy._cue = False
-    whole = np.array([100.0, 100.0, 40.0, 100.0])
+    policy, _, _ = _start(world, "oavat-filter-cue")
+    pipe = policy.pipe   # a real pipeline; this step's state is set by hand below
+    pipe._peek_expected = np.array([100.0, 100.0, 40.0, 100.0])
 
     def judge(phase, box=None, detected=True):
-        policy.pipe = SimpleNamespace(state=SimpleNamespace(phase=phase), _peek_box=box, _peek_expected=whole,
-                                      _frame_det=object() if detected else None,
-                                      config=SimpleNamespace(peek=PeekConfig(enabled=True)))
+        pipe.state = SimpleNamespace(phase=phase)
+        pipe._peek_box, pipe._frame_det = box, (object() if detected else None)
         return policy._pipeline_hidden()
 
-    assert judge(Phase.TRACK, whole) is False
+    assert judge(Phase.TRACK, pipe._peek_expected.copy()) is False
     assert judge(Phase.TRACK, np.array([100.0, 100.0, 20.0, 100.0])) is True, "half its width: partly hidden"
     assert judge(Phase.TRACK, None, detected=False) is True, "no detection ran: the last judgement stands"
+    assert judge(Phase.TRACK, np.array([100.0, 100.0, 40.0, 90.0])) is False
+    assert judge(Phase.TRACK, None, detected=False) is False
     assert judge(Phase.TRACK, None) is True, "detections, none of them the target"
     assert judge(Phase.PREDICT) is True
     assert judge(Phase.PLAN) is False, "out of sight for long: the planner's"
