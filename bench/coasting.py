@@ -30,15 +30,13 @@ import argparse
 import json
 import math
 import multiprocessing as mp
-import os
 import sys
 from pathlib import Path
 from typing import Optional, Sequence
 
 import numpy as np
 
-from bench import track
-from bench.trackers import require_pipeline_tracker
+from bench import pipeline_runs, track
 
 COLUMNS = ("stamp", "visible", "truth_x", "truth_y", "x", "y", "vx", "vy")
 BIN_EDGES_S = (0.0, 1.0, 2.0, 4.0, math.inf)
@@ -154,31 +152,17 @@ def _taus(text: str) -> list[float]:
 
 
 def main(argv: Optional[list[str]] = None) -> int:
-    from sim.maps import MAP_NAMES
-
     p = argparse.ArgumentParser(prog="oavat bench coasting", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--tracker", default="oavat")
-    p.add_argument("--maps", default="parking_lot,urban_city,complex_room")
-    p.add_argument("--episodes", type=int, default=5)
-    p.add_argument("--max-steps", type=int, default=500)
-    p.add_argument("--seed", type=int, default=3000)
+    pipeline_runs.add_arguments(p, episodes=5, seed=3000, out="runs/bench-coasting")
     p.add_argument("--taus", type=_taus, default=list(DEFAULT_TAUS_S), help="velocity time constants, s (inf: none)")
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
-    p.add_argument("--out", type=Path, default=Path("runs/bench-coasting"))
-    p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
-    maps = [m for m in args.maps.split(",") if m]
-    for m in maps:
-        if m not in MAP_NAMES:
-            p.error(f"unknown map {m!r}; known: {', '.join(MAP_NAMES)}")
-    if args.episodes < 1 or args.max_steps < 1 or args.jobs < 1:
-        p.error("--episodes, --max-steps and --jobs must be >= 1")
     if not args.taus or any(not t > 0 for t in args.taus):
         p.error(f"--taus must be > 0 (inf: no decay), got {args.taus!r}")
-    if not require_pipeline_tracker(p, args.tracker):
+    tasks = pipeline_runs.episode_tasks(p, args)
+    if tasks is None:
         return 2
-    tasks = [(args.tracker, m, args.seed + i, args.max_steps) for m in maps for i in range(args.episodes)]
+    maps = pipeline_runs.map_names(args)
     print(f"running {len(tasks)} episodes of {args.tracker} on {args.jobs} processes", flush=True)
     losses, errors = 0, {}
     with mp.get_context("spawn").Pool(args.jobs) as pool:

@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
-import os
 import sys
 from pathlib import Path
 from typing import Optional
@@ -33,8 +32,7 @@ from typing import Optional
 import numpy as np
 
 from algorithms.pipeline import appearance_sim_low
-from bench import track
-from bench.trackers import require_pipeline_tracker
+from bench import pipeline_runs, track
 
 COLUMNS = ("psr", "similarity", "confidence", "on_target")
 QUANTILES = (0.05, 0.1, 0.25, 0.5, 0.75)
@@ -128,28 +126,15 @@ def _plot(rows: np.ndarray, path: Path) -> None:
 def main(argv: Optional[list[str]] = None) -> int:
     from algorithms.perception.descriptor import HSVStripeDescriptor
     from algorithms.pipeline import PipelineConfig, calibrated_config
-    from sim.maps import MAP_NAMES
 
     p = argparse.ArgumentParser(prog="oavat bench confidence", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--tracker", default="oavat")
-    p.add_argument("--maps", default="parking_lot,urban_city,complex_room")
-    p.add_argument("--episodes", type=int, default=10)
-    p.add_argument("--max-steps", type=int, default=500)
-    p.add_argument("--seed", type=int, default=5000)
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
-    p.add_argument("--out", type=Path, default=Path("runs/bench-confidence"))
-    p.add_argument("--json", action="store_true")
+    pipeline_runs.add_arguments(p, episodes=10, seed=5000, out="runs/bench-confidence")
     args = p.parse_args(argv)
-    maps = [m for m in args.maps.split(",") if m]
-    for m in maps:
-        if m not in MAP_NAMES:
-            p.error(f"unknown map {m!r}; known: {', '.join(MAP_NAMES)}")
-    if args.episodes < 1 or args.max_steps < 1 or args.jobs < 1:
-        p.error("--episodes, --max-steps and --jobs must be >= 1")
-    if not require_pipeline_tracker(p, args.tracker):
+    tasks = pipeline_runs.episode_tasks(p, args)
+    if tasks is None:
         return 2
-    tasks = [(args.tracker, m, args.seed + i, args.max_steps) for m in maps for i in range(args.episodes)]
+    maps = pipeline_runs.map_names(args)
     print(f"running {len(tasks)} episodes of {args.tracker} on {args.jobs} processes", flush=True)
     parts = []
     with mp.get_context("spawn").Pool(args.jobs) as pool:
