@@ -313,11 +313,11 @@ class _OAVATOracleWhen(_OAVAT):
 
     def _filter_guide(self, fallback: np.ndarray) -> np.ndarray:
         from algorithms.control.peek import cross_speed, hidden_side_from_motion
+        from sim.camera import bearing_and_range   # the simulator's own rho / theta, which the oracle steers on
         ground, odom = self.pipe.ground, self.pipe.odometry
         if ground is None or not ground.initialized:
             return fallback
-        fwd, left = odom.to_body(ground.position)
-        rho, theta = math.hypot(fwd, left), math.atan2(-left, fwd)
+        rho, theta = bearing_and_range(odom.x, odom.y, odom.yaw, *map(float, ground.position))
         law = self.oracle.policy
         cross = cross_speed(ground.position, ground.velocity, np.array([odom.x, odom.y]))
         side = hidden_side_from_motion(True, cross, self.filter_peek.config)
