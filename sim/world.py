@@ -77,6 +77,12 @@ def _segment_distance(p: tuple[float, float], a: tuple[float, float], b: tuple[f
     return math.hypot(p[0] - a[0] - t * ax, p[1] - a[1] - t * ay)
 
 
+def walkable_grid(grid: OccupancyGrid) -> OccupancyGrid:
+    """Where people may stand on the map's occupancy ``grid``: obstacles grown by a person's
+    radius + half a cell (inflate() measures from cell centres, bodies must clear the edges)."""
+    return grid.inflate(PERSON_RADIUS + grid.resolution / 2)
+
+
 class TrackingWorld:
     """One simulated tracking episode at a time. Not thread-safe; every call blocks until done
     (a step renders one frame, ~3-6 ms at 160x120)."""
@@ -93,8 +99,7 @@ class TrackingWorld:
         self.limits = DroneLimits(config.max_v_xy, config.max_v_z, config.max_yaw_rate, config.z_min, config.z_max,
                                   config.drone_radius)
         self._grid = rasterize(self.spec)
-        # + half a cell: inflate() measures from cell centres, bodies must clear the obstacle edges
-        self._walk_grid = self._grid.inflate(PERSON_RADIUS + self._grid.resolution / 2)
+        self._walk_grid = walkable_grid(self._grid)
         self._spawn_grid = self._grid.inflate(config.drone_radius + 0.25)
         self._sight_grid = self._grid.inflate(0.25)  # a clear first view needs a body-wide corridor
         self._boxes = obstacle_array(self.spec.all_obstacles())
