@@ -14,7 +14,10 @@ predictor and compared with the truth:
 - ``tau_T``: constant velocity decaying with time constant T s (`GroundConfig.velocity_tau_s`,
   the shipped coasting, is 3 s), ``tau_inf`` without decay;
 - ``pipeline``: what the pipeline's filter really held at that step (its coasting plus any
-  re-detection it accepted, right or wrong).
+  re-detection it accepted, right or wrong);
+- ``slide_map``: the shipped coasting (tau 3 s) turned along the simulator's true obstacles where
+  it would run into them (`algorithms.tracking.obstacle_coast`), an oracle: what a map of the
+  obstacles would be worth (the frame at the loss is placed in the world by the true drone pose).
 
 The figure the thirty-fourth round (algorithms/README.md) used to show that no motion model
 without the map follows a walker round the obstacle it went behind; a new predictor (e.g. along
@@ -36,15 +39,19 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from algorithms.tracking.obstacle_coast import IsFree, slide_path
 from bench import pipeline_runs, track
+from bench.trackers import odometry_in_world
 
-COLUMNS = ("stamp", "visible", "truth_x", "truth_y", "x", "y", "vx", "vy")
+# frame_*: world = R(frame_yaw) @ odometry + (frame_x, frame_y) at that step (`odometry_in_world`)
+COLUMNS = ("stamp", "visible", "truth_x", "truth_y", "x", "y", "vx", "vy", "frame_yaw", "frame_x", "frame_y")
 BIN_EDGES_S = (0.0, 1.0, 2.0, 4.0, math.inf)
 DEFAULT_TAUS_S = (0.5, 1.0, 2.0, 3.0, 5.0, math.inf)
+SLIDE_TAU_S = 3.0   # the shipped coasting's (GroundConfig.velocity_tau_s)
 
 
 def run_episode(tracker: str, map_name: str, seed: int, max_steps: int) -> np.ndarray:
-    """(N, 8) rows of `COLUMNS`, one per step of a lock-step episode (blocking); the filter's
+    """(N, 11) rows of `COLUMNS`, one per step of a lock-step episode (blocking); the filter's
     columns are NaN while it is not running."""
     rows: list[tuple[float, ...]] = []
 
@@ -54,7 +61,9 @@ def run_episode(tracker: str, map_name: str, seed: int, max_steps: int) -> np.nd
         truth = odom.to_world(np.array([rho * math.cos(theta), -rho * math.sin(theta)]))
         state = ([math.nan] * 4 if ground is None or not ground.initialized
                  else [*map(float, ground.position), *map(float, ground.velocity)])
-        rows.append((float(obs.stamp), float(bool(info["visible"])), float(truth[0]), float(truth[1]), *state))
+        yaw, offset = odometry_in_world(info["drone_pose"], odom)
+        rows.append((float(obs.stamp), float(bool(info["visible"])), float(truth[0]), float(truth[1]), *state,
+                     yaw, *map(float, offset)))
 
     track.run_episode(tracker, map_name, 0, seed, max_steps, on_step=record)
     return np.asarray(rows, dtype=np.float64).reshape(-1, len(COLUMNS))
@@ -62,6 +71,19 @@ def run_episode(tracker: str, map_name: str, seed: int, max_steps: int) -> np.nd
 
 def _task(args: tuple) -> np.ndarray:
     return run_episode(*args)
+
+
+def map_is_free(map_name: str) -> IsFree:
+    """World-frame ``is_free(x, y)`` of where the simulator's people can stand on ``map_name``."""
+    from sim.maps import get_map
+    from sim.occupancy import rasterize
+    from sim.world import walkable_grid
+    return walkable_grid(rasterize(get_map(map_name))).is_free
+
+
+def _rotation(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s], [s, c]])
 
 
 def predictor_name(tau_s: float) -> str:
@@ -78,15 +100,18 @@ def coast(p0: np.ndarray, v0: np.ndarray, t_s: float, tau_s: float) -> np.ndarra
     return np.asarray(p0, dtype=np.float64) + np.asarray(v0, dtype=np.float64) * reach
 
 
-def loss_errors(rows: np.ndarray, taus_s: Sequence[float] = DEFAULT_TAUS_S) -> tuple[int, dict[str, list]]:
+def loss_errors(rows: np.ndarray, taus_s: Sequence[float] = DEFAULT_TAUS_S,
+                is_free: Optional[IsFree] = None) -> tuple[int, dict[str, list]]:
     """(number of losses, {predictor: [(t since the loss s, error m), ...]}) over one episode's
-    (N, 8) `COLUMNS` rows (module doc). ValueError on rows of the wrong shape or taus <= 0."""
+    (N, 11) `COLUMNS` rows (module doc); ``is_free``: the map's world-frame free space, which adds
+    the ``slide_map`` predictor. ValueError on rows of the wrong shape or taus <= 0."""
     rows = np.asarray(rows, dtype=np.float64)
     if rows.ndim != 2 or rows.shape[1] != len(COLUMNS):
         raise ValueError(f"rows must be (N, {len(COLUMNS)}) ({', '.join(COLUMNS)}), got {rows.shape}")
     if any(not t > 0 for t in taus_s):
         raise ValueError(f"every tau must be > 0 (inf: no decay), got {list(taus_s)!r}")
-    out: dict[str, list] = {name: [] for name in ("stay", *map(predictor_name, taus_s), "pipeline")}
+    names = ("stay", *map(predictor_name, taus_s), "pipeline", *(("slide_map",) if is_free is not None else ()))
+    out: dict[str, list] = {name: [] for name in names}
     losses, k, n = 0, 0, len(rows)
     while k < n - 1:
         lost = rows[k, 1] > 0.5 and rows[k + 1, 1] < 0.5 and np.all(np.isfinite(rows[k, 4:8]))
@@ -97,14 +122,22 @@ def loss_errors(rows: np.ndarray, taus_s: Sequence[float] = DEFAULT_TAUS_S) -> t
         p0, v0 = rows[k, 4:6], rows[k, 6:8]
         j = k + 1
         while j < n and rows[j, 1] < 0.5:
+            j += 1
+        streak = range(k + 1, j)
+        if is_free is not None and len(streak):
+            r = _rotation(rows[k, 8])   # the loss's state into the world, its slide back at each step
+            slid = slide_path(r @ p0 + rows[k, 9:11], r @ v0, rows[k + 1:j, 0] - rows[k, 0], is_free, SLIDE_TAU_S)
+            for i, q in zip(streak, slid):
+                back = _rotation(rows[i, 8]).T @ (q - rows[i, 9:11])
+                out["slide_map"].append((float(rows[i, 0] - rows[k, 0]), float(np.linalg.norm(back - rows[i, 2:4]))))
+        for j in streak:
             t, truth = float(rows[j, 0] - rows[k, 0]), rows[j, 2:4]
             out["stay"].append((t, float(np.linalg.norm(p0 - truth))))
             for tau in taus_s:
                 out[predictor_name(tau)].append((t, float(np.linalg.norm(coast(p0, v0, t, tau) - truth))))
             if np.all(np.isfinite(rows[j, 4:6])):
                 out["pipeline"].append((t, float(np.linalg.norm(rows[j, 4:6] - truth))))
-            j += 1
-        k = j
+        k = streak.stop
     return losses, out
 
 
@@ -165,9 +198,10 @@ def main(argv: Optional[list[str]] = None) -> int:
     maps = pipeline_runs.map_names(args)
     print(f"running {len(tasks)} episodes of {args.tracker} on {args.jobs} processes", flush=True)
     losses, errors = 0, {}
+    free = {name: map_is_free(name) for name in maps}
     with mp.get_context("spawn").Pool(args.jobs) as pool:
         for k, rows in enumerate(pool.imap(_task, tasks), 1):
-            n, e = loss_errors(rows, args.taus)
+            n, e = loss_errors(rows, args.taus, free[tasks[k - 1][1]])
             losses += n
             for name, pairs in e.items():
                 errors.setdefault(name, []).extend(pairs)

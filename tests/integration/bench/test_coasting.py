@@ -15,7 +15,7 @@ def test_tiny_run_scores_the_loss_and_prints_the_spec_json(tmp_path, capsys):
     assert set(res) == {"losses", "bins_s", "predictors"}
     assert res["losses"] >= 1
     assert res["bins_s"] == ["0-1", "1-2", "2-4", "4+"]
-    assert set(res["predictors"]) == {"stay", "tau_1", "tau_3", "tau_inf", "pipeline"}
+    assert set(res["predictors"]) == {"stay", "tau_1", "tau_3", "tau_inf", "pipeline", "slide_map"}
     first = res["predictors"]["tau_3"]["0-1"]
     assert first["n"] > 0 and 0.0 <= first["median_m"] < 2.0   # within a second the coasting is near
     assert (tmp_path / "coasting.png").stat().st_size > 0

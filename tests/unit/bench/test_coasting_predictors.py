@@ -11,8 +11,8 @@ from bench.coasting import COLUMNS, coast, loss_errors, summarize
 NAN = math.nan
 
 
-def _row(t, visible, truth, state=(NAN, NAN, NAN, NAN)):
-    return (t, float(visible), *truth, *state)
+def _row(t, visible, truth, state=(NAN, NAN, NAN, NAN), frame=(0.0, 0.0, 0.0)):
+    return (t, float(visible), *truth, *state, *frame)
 
 
 def _episode():
@@ -40,6 +40,43 @@ def test_every_predictor_is_scored_on_the_streak_from_the_state_at_the_loss():
     reach = 1.0 - math.exp(-0.1)                         # tau 1 s: 1 m/s x tau (1 - e^(-t / tau))
     assert err["tau_1"][0][1] == pytest.approx(0.1 - reach)
     assert np.asarray(err["pipeline"]) == pytest.approx(np.array([[0.1, 0.0], [0.3, 0.5]]))
+
+
+def _placed(rows: np.ndarray, yaw: float, offset: tuple[float, float]) -> np.ndarray:
+    """The same episode with its odometry frame placed at ``yaw``, ``offset`` in the world: the
+    odometry-frame columns unchanged, the frame columns saying where they lie."""
+    out = rows.copy()
+    out[:, 8], out[:, 9], out[:, 10] = yaw, offset[0], offset[1]
+    return out
+
+
+def _walk_to_the_wall() -> np.ndarray:
+    """The filter at the origin, 1 m/s along odometry x, lost at 0.1 s; unseen to 1.0 s while the
+    truth turns left along a wall 0.4 m ahead."""
+    rows = [_row(0.0, 1, (0.0, 0.0), (0.0, 0.0, 1.0, 0.0)), _row(0.1, 1, (0.1, 0.0), (0.1, 0.0, 1.0, 0.0))]
+    for k in range(2, 11):
+        t = 0.1 * k
+        rows.append(_row(t, 0, (min(t, 0.3), max(0.0, t - 0.3))))
+    return np.array(rows)
+
+
+def test_slide_map_turns_along_the_world_wall_wherever_the_odometry_frame_lies():
+    def wall_ahead(x, y):          # the wall 0.4 m ahead along odometry x, in the world frame
+        return x < 0.4
+    losses, err = loss_errors(_walk_to_the_wall(), taus_s=(3.0,), is_free=wall_ahead)
+    assert losses == 1 and set(err) == {"stay", "tau_3", "pipeline", "slide_map"}
+    slid, straight = np.asarray(err["slide_map"]), np.asarray(err["tau_3"])
+    assert slid[-1, 1] < 0.5 * straight[-1, 1]                 # along the wall, near the walker
+    # the same flight with its odometry frame turned 90 deg and shifted: the wall moves with it
+    yaw, off = math.pi / 2, (5.0, -2.0)
+
+    def wall_placed(x, y):
+        return (y - off[1]) < 0.4          # odometry x lies along world +y from (5, -2)
+    _, err2 = loss_errors(_placed(_walk_to_the_wall(), yaw, off), taus_s=(3.0,), is_free=wall_placed)
+    np.testing.assert_allclose(np.asarray(err2["slide_map"]), slid, atol=1e-9)
+    # open space: the slide is the shipped coasting (stepped at 0.05 s instead of integrated)
+    _, err3 = loss_errors(_walk_to_the_wall(), taus_s=(3.0,), is_free=lambda x, y: True)
+    np.testing.assert_allclose(np.asarray(err3["slide_map"]), straight, atol=0.01)
 
 
 def test_coast_decays_toward_tau_times_the_speed():
