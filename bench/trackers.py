@@ -276,15 +276,24 @@ class _OAVATOracleWhen(_OAVAT):
     peek's partly-hidden box test, `OAVATPipeline.peek_hidden`; its peek runs at speed 0 so
     that it judges without sliding). ``guide``: "truth" (the oracle-peek, `_OraclePeek`) or
     "filter" (the same control law on the pipeline's world-frame filter: P on its range and
-    bearing, the peek's side from its velocity, the pipeline's altitude command)."""
+    bearing, the peek's side from its velocity, the pipeline's altitude command); and that law
+    with some of its inputs from the ground truth instead (thirty-fifth round; `LAW_INPUTS`:
+    range, bearing, side, each "filter" or "truth")."""
+
+    LAW_INPUTS = {"filter": ("filter", "filter", "filter"),
+                  "filter-true-side": ("filter", "filter", "truth"),
+                  "truth-filter-side": ("truth", "truth", "filter"),
+                  "true-bearing": ("filter", "truth", "filter"),
+                  "true-range": ("truth", "filter", "filter")}
+    GUIDES = ("truth", *LAW_INPUTS)
 
     LONG_HIDDEN_STEPS = 10   # 1 s at the simulator's 0.1 s step: the coasting's error passes ~1 m
 
     def __init__(self, when: str, guide: str = "truth") -> None:
         if when not in ("hidden", "long", "onset", "lost", "cue"):
             raise ValueError(f"when must be 'hidden', 'long', 'onset', 'lost' or 'cue', got {when!r}")
-        if guide not in ("truth", "filter"):
-            raise ValueError(f"guide must be 'truth' or 'filter', got {guide!r}")
+        if guide not in self.GUIDES:
+            raise ValueError(f"guide must be one of {', '.join(map(repr, self.GUIDES))}, got {guide!r}")
         super().__init__(peek=when == "cue")
         self.when, self.guide = when, guide
 
@@ -296,6 +305,7 @@ class _OAVATOracleWhen(_OAVAT):
         self.filter_peek = PeekController(PeekConfig(enabled=True))
         self._dt = float(world.config.dt)
         self._cue, self._out_of_sight = False, 0
+        self._true_cross, self._prev_target = 0.0, None
         self._in_sight = float(world.metrics_cfg.visible_fraction_threshold)   # the SR metric's (0.2)
         if self.when == "cue":
             self.pipe.peek = PeekController(PeekConfig(enabled=True, speed_mps=0.0))
@@ -311,15 +321,21 @@ class _OAVATOracleWhen(_OAVAT):
             self._cue = False
         return self._cue
 
-    def _filter_guide(self, fallback: np.ndarray) -> np.ndarray:
+    def _filter_guide(self, fallback: np.ndarray, info: dict) -> np.ndarray:
         from algorithms.control.peek import cross_speed, hidden_side_from_motion
         from sim.camera import bearing_and_range   # the simulator's own rho / theta, which the oracle steers on
         ground, odom = self.pipe.ground, self.pipe.odometry
         if ground is None or not ground.initialized:
             return fallback
+        range_from, bearing_from, side_from = self.LAW_INPUTS[self.guide]
         rho, theta = bearing_and_range(odom.x, odom.y, odom.yaw, *map(float, ground.position))
+        rho = float(info["rho"]) if range_from == "truth" else rho
+        theta = float(info["theta"]) if bearing_from == "truth" else theta
         law = self.oracle.policy
-        cross = cross_speed(ground.position, ground.velocity, np.array([odom.x, odom.y]))
+        if side_from == "truth":
+            cross = self._true_cross
+        else:
+            cross = cross_speed(ground.position, ground.velocity, np.array([odom.x, odom.y]))
         side = hidden_side_from_motion(True, cross, self.filter_peek.config)
         return np.array([law.k_rho * (rho - law.d_star), self.filter_peek.update(side, self._dt),
                          fallback[2], law.k_theta * theta])
@@ -327,7 +343,13 @@ class _OAVATOracleWhen(_OAVAT):
     def act(self, obs, info) -> np.ndarray:
         from algorithms.tracking.state_machine import Phase
         a = np.array(super().act(obs, info), dtype=np.float64)
+        from algorithms.control.peek import cross_speed
         guide = self.oracle.act(obs, info)   # every step, so its motion estimate stays current
+        target = np.asarray(info["target_pose"][:2], dtype=np.float64)
+        if self._prev_target is not None:    # the truth's speed across the line of sight, as the oracle-peek's
+            self._true_cross = cross_speed(target, (target - self._prev_target) / self._dt,
+                                           np.asarray(info["drone_pose"][:2], dtype=np.float64))
+        self._prev_target = target
         vf = float(info["visible_fraction"])
         self._out_of_sight = self._out_of_sight + 1 if vf < self._in_sight else 0
         gone_long = self._out_of_sight >= self.LONG_HIDDEN_STEPS
@@ -345,7 +367,68 @@ class _OAVATOracleWhen(_OAVAT):
         if not take:
             self.filter_peek.reset()
             return a
-        return guide if self.guide == "truth" else self._filter_guide(a)
+        return guide if self.guide == "truth" else self._filter_guide(a, info)
+
+
+def odometry_in_world(drone_pose: Any, odometry: Any) -> tuple[float, np.ndarray]:
+    """(yaw rad, (2,) offset m): world = R(yaw) @ p + offset for a point p of the pipeline's
+    odometry frame at this step, from the simulator's true ``drone_pose`` (x, y, z, yaw) and the
+    pipeline's `Odometry` (x, y, yaw) of the same instant (its drift then does not count)."""
+    yaw = float(drone_pose[3]) - float(odometry.yaw)
+    c, s = math.cos(yaw), math.sin(yaw)
+    ox, oy = float(odometry.x), float(odometry.y)
+    return yaw, np.array([float(drone_pose[0]) - (c * ox - s * oy), float(drone_pose[1]) - (s * ox + c * oy)])
+
+
+class _OAVATMapSlide(_OAVAT):
+    """Diagnosis: the full pipeline, its world-frame filter's coasting (every step outside TRACK)
+    turned along the simulator's true obstacles, grown as for the walkers' own paths, instead of
+    running into them (`algorithms.tracking.obstacle_coast.slide_step`): what a map of the
+    obstacles would be worth to the coasting (algorithms/README.md, thirty-fifth round). The
+    filter's odometry frame is placed in the world by the true drone pose at each step."""
+
+    def reset(self, world, obs, info) -> None:
+        from sim.world import walkable_grid
+        super().reset(world, obs, info)
+        self._is_free = walkable_grid(world.occupancy_grid()).is_free   # where the walkers' A* runs
+        self._pose = info["drone_pose"]
+        self._wrapped = None
+        self.slides = 0   # coasting steps the map turned
+
+    def _rotation(self) -> tuple[np.ndarray, np.ndarray]:
+        """(R, d): world = R @ odometry + d at this step (`odometry_in_world`)."""
+        a, d = odometry_in_world(self._pose, self.pipe.odometry)
+        return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]), d
+
+    def _wrap(self, ground) -> None:
+        from algorithms.tracking.obstacle_coast import slide_step
+        plain = ground.predict
+
+        def predict(dt: float, coasting: bool = False) -> None:
+            if not coasting or not ground.initialized or not dt > 0:
+                plain(dt, coasting)
+                return
+            p0, v0 = ground.position, ground.velocity
+            plain(dt, coasting)
+            r, d = self._rotation()
+            ahead = r @ (p0 + v0 * dt) + d
+            if self._is_free(*ahead):
+                return
+            p1, v1 = slide_step(r @ p0 + d, r @ v0, dt, self._is_free)
+            decay = math.exp(-dt / ground.config.velocity_tau_s)
+            ground._kf.x[:2, 0] = r.T @ (p1 - d)
+            ground._kf.x[2:, 0] = r.T @ v1 * decay
+            self.slides += 1
+
+        ground.predict = predict
+        self._wrapped = ground
+
+    def act(self, obs, info) -> np.ndarray:
+        self._pose = info["drone_pose"]
+        ground = self.pipe.ground
+        if ground is not None and ground is not self._wrapped:
+            self._wrap(ground)
+        return super().act(obs, info)
 
 
 def _guidance():
@@ -429,8 +512,18 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
                             lambda: _OAVATOracleWhen("hidden", "filter")),
     "oavat-filter-onset": ("diagnosis: the oracle-peek's law on the pipeline's filter over the true onset",
                            lambda: _OAVATOracleWhen("onset", "filter")),
+    "oavat-filter-true-side": ("diagnosis: oavat-filter-hidden with the peek's side from the target's true motion",
+                               lambda: _OAVATOracleWhen("hidden", "filter-true-side")),
+    "oavat-truth-filter-side": ("diagnosis: oavat-oracle-hidden's true range and bearing, the side from the filter",
+                                lambda: _OAVATOracleWhen("hidden", "truth-filter-side")),
+    "oavat-true-bearing": ("diagnosis: oavat-filter-hidden with the true bearing (range and side from the filter)",
+                           lambda: _OAVATOracleWhen("hidden", "true-bearing")),
+    "oavat-true-range": ("diagnosis: oavat-filter-hidden with the true range (bearing and side from the filter)",
+                         lambda: _OAVATOracleWhen("hidden", "true-range")),
     "oavat-filter-cue": ("diagnosis: the oracle-peek's law on the pipeline's filter over its own onset cue",
                          lambda: _OAVATOracleWhen("cue", "filter")),
+    "oavat-map-slide": ("diagnosis: the world-frame coasting turns along the simulator's true obstacles",
+                        _OAVATMapSlide),
     "oavat-true-box": ("diagnosis: planner conditioned on the ground-truth box", lambda: _OAVAT(true_box=True)),
     "oavat-guided": ("planner draws guided off the critic's predicted obstacles while sampling",
                      lambda: _OAVAT(guidance=_guidance())),

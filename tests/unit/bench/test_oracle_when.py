@@ -85,6 +85,62 @@ def test_the_filter_guide_steers_the_same_law_on_the_pipelines_own_estimate(worl
     assert a[2] == pytest.approx(policy.last.action[2]), "altitude stays the pipeline's"
 
 
+@pytest.mark.parametrize("name, guide", [("oavat-truth-filter-side", "truth-filter-side"),
+                                         ("oavat-filter-true-side", "filter-true-side"),
+                                         ("oavat-true-bearing", "true-bearing"), ("oavat-true-range", "true-range")])
+def test_the_law_takes_each_input_from_its_named_source(world, name, guide):
+    from algorithms.control.peek import PeekConfig, cross_speed, hidden_side_from_motion
+    law = OraclePolicy()
+    range_from, bearing_from, side_from = _OAVATOracleWhen.LAW_INPUTS[guide]
+    policy, obs, info = _start(world, name)
+    for _ in range(3):
+        a = policy.act(obs, dict(info, visible_fraction=1.0))
+        prev_target = np.asarray(info["target_pose"][:2])
+        obs, *_, info = world.step(a)
+    a = policy.act(obs, dict(info, visible_fraction=0.0))
+    ground, odom = policy.pipe.ground, policy.pipe.odometry
+    fwd, left = odom.to_body(ground.position)
+    rho = info["rho"] if range_from == "truth" else math.hypot(fwd, left)
+    theta = info["theta"] if bearing_from == "truth" else math.atan2(-left, fwd)
+    assert a[0] == pytest.approx(law.k_rho * (rho - law.d_star))
+    assert a[3] == pytest.approx(law.k_theta * theta)
+    if side_from == "truth":   # the truth's last step across the line of sight
+        target = np.asarray(info["target_pose"][:2])
+        cross = cross_speed(target, (target - prev_target) / world.config.dt, np.asarray(info["drone_pose"][:2]))
+    else:
+        cross = cross_speed(ground.position, ground.velocity, np.array([odom.x, odom.y]))
+    side = hidden_side_from_motion(True, cross, PeekConfig())
+    assert np.sign(a[1]) == -side
+
+
+def test_the_map_slide_turns_the_coasting_along_the_true_walls(world):
+    policy, obs, info = _start(world, "oavat-map-slide")
+    for _ in range(3):
+        a = policy.act(obs, info)
+        obs, *_, info = world.step(a)
+    ground = policy.pipe.ground
+    assert ground is not None and ground.initialized and ground is policy._wrapped
+    # head the filter at 2 m/s for the nearest wall of the room, in the world frame
+    r, d = policy._rotation()
+    p_world = r @ ground.position + d
+    grid = world.occupancy_grid()
+    heading = np.array([1.0, 0.0])
+    x = p_world.copy()
+    while policy._is_free(*x):
+        x = x + 0.1 * heading
+    ground._kf.x[:2, 0] = r.T @ (x - 0.15 * heading - d)
+    ground._kf.x[2:, 0] = r.T @ (2.0 * heading)
+    before = policy.slides
+    ground.predict(0.1, coasting=True)
+    assert policy.slides == before + 1
+    after = r @ ground.position + d
+    assert policy._is_free(*after), "the coasting stayed out of the wall"
+    assert np.hypot(*ground.velocity) == pytest.approx(2.0 * math.exp(-0.1 / ground.config.velocity_tau_s))
+    assert grid.is_free(*after)
+    ground.predict(0.1, coasting=False)   # in TRACK the filter is the plain one
+    assert policy.slides == before + 1
+
+
 def test_the_cue_trigger_judges_without_sliding(world):
     policy, obs, info = _start(world, "oavat-filter-cue")
     assert policy.pipe.config.peek.enabled and policy.pipe.peek.config.speed_mps == 0.0
@@ -95,7 +151,9 @@ def test_the_cue_trigger_judges_without_sliding(world):
 
 
 def test_bad_triggers_and_guides_are_named():
-    assert {"oavat-oracle-hidden", "oavat-oracle-long", "oavat-oracle-onset", "oavat-filter-onset", "oavat-oracle-lost", "oavat-filter-hidden", "oavat-filter-cue"} <= set(TRACKERS)
+    assert {"oavat-oracle-hidden", "oavat-oracle-long", "oavat-oracle-onset", "oavat-filter-onset", "oavat-oracle-lost", "oavat-filter-hidden", "oavat-filter-cue",
+            "oavat-filter-true-side", "oavat-truth-filter-side", "oavat-true-bearing", "oavat-true-range",
+            "oavat-map-slide"} <= set(TRACKERS)
     with pytest.raises(ValueError, match="when"):
         _OAVATOracleWhen("sometimes")
     with pytest.raises(ValueError, match="guide"):
