@@ -270,6 +270,8 @@ class _OAVATOracleWhen(_OAVAT):
     the steps ``when`` picks a guide flies instead (algorithms/README.md, thirty-fourth round).
 
     ``when``: "hidden" (the target's true visible fraction under the peek's ``max_visible``);
+    "partly" (hidden, but still at or over the SR metric's visibility threshold: in sight, partly
+    covered); "out" (under that threshold: out of sight by the metric);
     "long" (truly out of sight, under the SR metric's visibility threshold, for
     ``LONG_HIDDEN_STEPS`` steps or more); "onset" (hidden, not yet long); "lost" (the pipeline is
     not in TRACK); "cue" (the pipeline's own judgement of the onset: PREDICT, or TRACK with the
@@ -286,12 +288,13 @@ class _OAVATOracleWhen(_OAVAT):
                   "true-bearing": ("filter", "truth", "filter"),
                   "true-range": ("truth", "filter", "filter")}
     GUIDES = ("truth", *LAW_INPUTS)
+    TRIGGERS = ("hidden", "partly", "out", "long", "onset", "lost", "cue")
 
     LONG_HIDDEN_STEPS = 10   # 1 s at the simulator's 0.1 s step: the coasting's error passes ~1 m
 
     def __init__(self, when: str, guide: str = "truth") -> None:
-        if when not in ("hidden", "long", "onset", "lost", "cue"):
-            raise ValueError(f"when must be 'hidden', 'long', 'onset', 'lost' or 'cue', got {when!r}")
+        if when not in self.TRIGGERS:
+            raise ValueError(f"when must be one of {', '.join(map(repr, self.TRIGGERS))}, got {when!r}")
         if guide not in self.GUIDES:
             raise ValueError(f"guide must be one of {', '.join(map(repr, self.GUIDES))}, got {guide!r}")
         super().__init__(peek=when == "cue")
@@ -356,6 +359,10 @@ class _OAVATOracleWhen(_OAVAT):
         hidden = vf < self.oracle.peek.config.max_visible
         if self.when == "hidden":
             take = hidden
+        elif self.when == "partly":
+            take = hidden and vf >= self._in_sight
+        elif self.when == "out":
+            take = vf < self._in_sight
         elif self.when == "long":
             take = gone_long
         elif self.when == "onset":
@@ -502,6 +509,10 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
                          _OAVATTrueTrail),
     "oavat-oracle-hidden": ("diagnosis: the oracle-peek flies while the target is truly partly hidden",
                             lambda: _OAVATOracleWhen("hidden")),
+    "oavat-oracle-partly": ("diagnosis: the oracle-peek flies while the target is partly covered but in sight by the metric",
+                            lambda: _OAVATOracleWhen("partly")),
+    "oavat-oracle-out": ("diagnosis: the oracle-peek flies while the target is out of sight by the metric",
+                         lambda: _OAVATOracleWhen("out")),
     "oavat-oracle-onset": ("diagnosis: the oracle-peek flies while the target goes out of sight (hidden, not yet 1 s)",
                            lambda: _OAVATOracleWhen("onset")),
     "oavat-oracle-long": ("diagnosis: the oracle-peek flies once the target has been out of sight for 1 s",

@@ -58,6 +58,21 @@ def test_long_and_onset_split_the_hidden_steps_at_a_second_out_of_sight(world, n
     assert _is_the_oracles(a, obs, half) if early else np.array_equal(a, policy.last.action)
 
 
+@pytest.mark.parametrize("name, takes", [("oavat-oracle-partly", {1.0: False, 0.5: True, 0.2: True, 0.1: False}),
+                                         ("oavat-oracle-out", {1.0: False, 0.5: False, 0.2: False, 0.1: True})])
+def test_partly_and_out_split_the_hidden_steps_at_the_metrics_threshold(world, name, takes):
+    """partly: hidden (under 0.8) yet in sight by the SR metric (0.2 or more); out: under 0.2."""
+    policy, obs, info = _start(world, name)
+    for vf, oracle in takes.items():
+        seen = dict(info, visible_fraction=vf)
+        a = policy.act(obs, seen)
+        if oracle:
+            assert _is_the_oracles(a, obs, seen), f"visible fraction {vf}"
+        else:
+            assert np.array_equal(a, policy.last.action), f"visible fraction {vf}"
+        obs, *_, info = world.step(a)
+
+
 def test_the_lost_trigger_follows_the_pipeline_phase(world):
     from algorithms.tracking.state_machine import Phase
     policy, obs, info = _start(world, "oavat-oracle-lost")
@@ -153,7 +168,7 @@ def test_the_cue_trigger_judges_without_sliding(world):
 def test_bad_triggers_and_guides_are_named():
     assert {"oavat-oracle-hidden", "oavat-oracle-long", "oavat-oracle-onset", "oavat-filter-onset", "oavat-oracle-lost", "oavat-filter-hidden", "oavat-filter-cue",
             "oavat-filter-true-side", "oavat-truth-filter-side", "oavat-true-bearing", "oavat-true-range",
-            "oavat-map-slide"} <= set(TRACKERS)
+            "oavat-map-slide", "oavat-oracle-partly", "oavat-oracle-out"} <= set(TRACKERS)
     with pytest.raises(ValueError, match="when"):
         _OAVATOracleWhen("sometimes")
     with pytest.raises(ValueError, match="guide"):
