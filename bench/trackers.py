@@ -270,8 +270,8 @@ class _OAVATOracleWhen(_OAVAT):
     the steps ``when`` picks a guide flies instead (algorithms/README.md, thirty-fourth round).
 
     ``when``: "hidden" (the target's true visible fraction under the peek's ``max_visible``);
-    "partly" (hidden, but still at or over the SR metric's visibility threshold: in sight, partly
-    covered); "out" (under that threshold: out of sight by the metric);
+    "partly" (hidden, but the visible fraction still at or over the SR metric's threshold, 0.2:
+    partly covered); "out" (under that threshold);
     "long" (truly out of sight, under the SR metric's visibility threshold, for
     ``LONG_HIDDEN_STEPS`` steps or more); "onset" (hidden, not yet long); "lost" (the pipeline is
     not in TRACK); "cue" (the pipeline's own judgement of the onset: PREDICT, or TRACK with the
@@ -344,9 +344,9 @@ class _OAVATOracleWhen(_OAVAT):
                          fallback[2], law.k_theta * theta])
 
     def act(self, obs, info) -> np.ndarray:
+        from algorithms.control.peek import cross_speed
         from algorithms.tracking.state_machine import Phase
         a = np.array(super().act(obs, info), dtype=np.float64)
-        from algorithms.control.peek import cross_speed
         guide = self.oracle.act(obs, info)   # every step, so its motion estimate stays current
         target = np.asarray(info["target_pose"][:2], dtype=np.float64)
         if self._prev_target is not None:    # the truth's speed across the line of sight, as the oracle-peek's
@@ -423,8 +423,7 @@ class _OAVATMapSlide(_OAVAT):
                 return
             p1, v1 = slide_step(r @ p0 + d, r @ v0, dt, self._is_free)
             decay = math.exp(-dt / ground.config.velocity_tau_s)
-            ground._kf.x[:2, 0] = r.T @ (p1 - d)
-            ground._kf.x[2:, 0] = r.T @ v1 * decay
+            ground.set_motion(r.T @ (p1 - d), r.T @ v1 * decay)
             self.slides += 1
 
         ground.predict = predict
@@ -509,9 +508,9 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
                          _OAVATTrueTrail),
     "oavat-oracle-hidden": ("diagnosis: the oracle-peek flies while the target is truly partly hidden",
                             lambda: _OAVATOracleWhen("hidden")),
-    "oavat-oracle-partly": ("diagnosis: the oracle-peek flies while the target is partly covered but in sight by the metric",
+    "oavat-oracle-partly": ("diagnosis: the oracle-peek flies while the target is partly hidden, visible fraction >= 0.2",
                             lambda: _OAVATOracleWhen("partly")),
-    "oavat-oracle-out": ("diagnosis: the oracle-peek flies while the target is out of sight by the metric",
+    "oavat-oracle-out": ("diagnosis: the oracle-peek flies while the target's visible fraction is under 0.2",
                          lambda: _OAVATOracleWhen("out")),
     "oavat-oracle-onset": ("diagnosis: the oracle-peek flies while the target goes out of sight (hidden, not yet 1 s)",
                            lambda: _OAVATOracleWhen("onset")),

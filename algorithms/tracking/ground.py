@@ -171,6 +171,19 @@ class GroundTracker:
             return pos.copy()
         return self._seen + float(lead) * (pos - self._seen)
 
+    def set_motion(self, position: np.ndarray, velocity: np.ndarray) -> None:
+        """Replace the state's position (2,) m and velocity (2,) m/s (odometry frame), keeping its
+        covariance (e.g. a prediction turned along an obstacle, `obstacle_coast.slide_step`).
+        RuntimeError before the filter has started; ValueError on non-finite input."""
+        if self._kf is None:
+            raise RuntimeError("GroundTracker.set_motion before the filter has started")
+        p = np.asarray(position, dtype=np.float64).reshape(2)
+        v = np.asarray(velocity, dtype=np.float64).reshape(2)
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
+            raise ValueError(f"position and velocity must be finite, got {p!r}, {v!r}")
+        self._kf.x[:2, 0] = p
+        self._kf.x[2:, 0] = v
+
     def clear(self) -> None:
         self._kf, self._seen, self._since_s = None, None, 0.0
 

@@ -213,3 +213,16 @@ def test_the_planner_point_lies_between_the_last_sighting_and_the_prediction():
     assert g.box(odom, 0.35, pred) == pytest.approx(b_pred)
     g.last_seen[0] = 99.0                    # a copy: the filter is not changed through it
     assert g.last_seen == pytest.approx(seen)
+
+
+def test_set_motion_replaces_the_state_and_keeps_the_covariance():
+    g = GroundTracker(camera_from_hfov(160, 120, 70.2))
+    with pytest.raises(RuntimeError, match="started"):
+        g.set_motion(np.zeros(2), np.zeros(2))
+    g.update(np.array([80.0, 70.0, 24.5, 70.0]), 1.0, Odometry())
+    cov = g._kf.P.copy()
+    g.set_motion(np.array([1.0, -2.0]), np.array([0.5, 0.25]))
+    assert g.position == pytest.approx([1.0, -2.0]) and g.velocity == pytest.approx([0.5, 0.25])
+    assert np.array_equal(g._kf.P, cov)
+    with pytest.raises(ValueError, match="finite"):
+        g.set_motion(np.array([np.nan, 0.0]), np.zeros(2))
