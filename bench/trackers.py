@@ -484,6 +484,8 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
                           lambda: _OAVAT(planner="world-nobox")),
     "oavat-plan-on-prediction": ("planner conditioned on the prediction itself (plan_box_lead 1)",
                                  lambda: _OAVAT(plan_box_lead=1.0)),
+    "oavat-plan-on-sighting": ("planner conditioned on the last sighting itself (plan_box_lead 0)",
+                               lambda: _OAVAT(plan_box_lead=0.0)),
     "oavat-no-memory": ("without the distractor memory (look-alikes seen beside the target)",
                         lambda: _OAVAT(distractors=False)),
     "oavat-commanded-motion": ("dead reckoning from the commands sent, not the velocity telemetry",

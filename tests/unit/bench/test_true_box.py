@@ -1,4 +1,5 @@
-"""`oavat-true-box` and `oavat-plan-on-prediction` (bench/trackers.py): what the planner is conditioned on."""
+"""`oavat-true-box`, `oavat-plan-on-prediction` and `oavat-plan-on-sighting` (bench/trackers.py): what
+the planner is conditioned on."""
 from __future__ import annotations
 
 import numpy as np
@@ -47,6 +48,7 @@ def test_the_diagnosis_is_a_named_tracker_with_a_planner():
 
 def test_planning_on_the_prediction_is_a_named_configuration():
     assert make_tracker("oavat-plan-on-prediction").plan_box_lead == 1.0
+    assert make_tracker("oavat-plan-on-sighting").plan_box_lead == 0.0
     assert make_tracker("oavat").plan_box_lead is None   # the pipeline's default (0.5)
 
 
