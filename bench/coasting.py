@@ -41,7 +41,7 @@ import numpy as np
 
 from algorithms.tracking.obstacle_coast import IsFree, slide_path
 from bench import pipeline_runs, track
-from bench.trackers import odometry_in_world
+from bench.trackers import odometry_in_world, rotation
 
 # frame_*: world = R(frame_yaw) @ odometry + (frame_x, frame_y) at that step (`odometry_in_world`)
 COLUMNS = ("stamp", "visible", "truth_x", "truth_y", "x", "y", "vx", "vy", "frame_yaw", "frame_x", "frame_y")
@@ -79,11 +79,6 @@ def map_is_free(map_name: str) -> IsFree:
     from sim.occupancy import rasterize
     from sim.world import walkable_grid
     return walkable_grid(rasterize(get_map(map_name))).is_free
-
-
-def _rotation(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s], [s, c]])
 
 
 def predictor_name(tau_s: float) -> str:
@@ -125,10 +120,10 @@ def loss_errors(rows: np.ndarray, taus_s: Sequence[float] = DEFAULT_TAUS_S,
             j += 1
         streak = range(k + 1, j)
         if is_free is not None and len(streak):
-            r = _rotation(rows[k, 8])   # the loss's state into the world, its slide back at each step
+            r = rotation(rows[k, 8])   # the loss's state into the world, its slide back at each step
             slid = slide_path(r @ p0 + rows[k, 9:11], r @ v0, rows[k + 1:j, 0] - rows[k, 0], is_free, SLIDE_TAU_S)
             for i, q in zip(streak, slid):
-                back = _rotation(rows[i, 8]).T @ (q - rows[i, 9:11])
+                back = rotation(rows[i, 8]).T @ (q - rows[i, 9:11])
                 out["slide_map"].append((float(rows[i, 0] - rows[k, 0]), float(np.linalg.norm(back - rows[i, 2:4]))))
         for j in streak:
             t, truth = float(rows[j, 0] - rows[k, 0]), rows[j, 2:4]

@@ -122,6 +122,7 @@ class _OraclePeek(_Oracle):
         self.peek = PeekController(PeekConfig(enabled=True))
         self._prev: Optional[np.ndarray] = None
         self._dt = float(world.config.dt)
+        self.cross = 0.0   # the target's true speed across the line of sight at the last step, m/s
 
     def act(self, obs, info) -> np.ndarray:
         from algorithms.control.peek import cross_speed, hidden_side_from_motion
@@ -130,8 +131,8 @@ class _OraclePeek(_Oracle):
         side = None
         if self._prev is not None:
             hidden = float(info["visible_fraction"]) < self.peek.config.max_visible
-            cross = cross_speed(target, (target - self._prev) / self._dt, np.asarray(info["drone_pose"][:2]))
-            side = hidden_side_from_motion(hidden, cross, self.peek.config)
+            self.cross = cross_speed(target, (target - self._prev) / self._dt, np.asarray(info["drone_pose"][:2]))
+            side = hidden_side_from_motion(hidden, self.cross, self.peek.config)
         self._prev = target
         a[1] = self.peek.update(side, self._dt)
         return a
@@ -308,7 +309,6 @@ class _OAVATOracleWhen(_OAVAT):
         self.filter_peek = PeekController(PeekConfig(enabled=True))
         self._dt = float(world.config.dt)
         self._cue, self._out_of_sight = False, 0
-        self._true_cross, self._prev_target = 0.0, None
         self._in_sight = float(world.metrics_cfg.visible_fraction_threshold)   # the SR metric's (0.2)
         if self.when == "cue":
             self.pipe.peek = PeekController(PeekConfig(enabled=True, speed_mps=0.0))
@@ -336,7 +336,7 @@ class _OAVATOracleWhen(_OAVAT):
         theta = float(info["theta"]) if bearing_from == "truth" else theta
         law = self.oracle.policy
         if side_from == "truth":
-            cross = self._true_cross
+            cross = self.oracle.cross   # the oracle-peek's own, from this step's truth
         else:
             cross = cross_speed(ground.position, ground.velocity, np.array([odom.x, odom.y]))
         side = hidden_side_from_motion(True, cross, self.filter_peek.config)
@@ -344,15 +344,9 @@ class _OAVATOracleWhen(_OAVAT):
                          fallback[2], law.k_theta * theta])
 
     def act(self, obs, info) -> np.ndarray:
-        from algorithms.control.peek import cross_speed
         from algorithms.tracking.state_machine import Phase
         a = np.array(super().act(obs, info), dtype=np.float64)
         guide = self.oracle.act(obs, info)   # every step, so its motion estimate stays current
-        target = np.asarray(info["target_pose"][:2], dtype=np.float64)
-        if self._prev_target is not None:    # the truth's speed across the line of sight, as the oracle-peek's
-            self._true_cross = cross_speed(target, (target - self._prev_target) / self._dt,
-                                           np.asarray(info["drone_pose"][:2], dtype=np.float64))
-        self._prev_target = target
         vf = float(info["visible_fraction"])
         self._out_of_sight = self._out_of_sight + 1 if vf < self._in_sight else 0
         gone_long = self._out_of_sight >= self.LONG_HIDDEN_STEPS
@@ -377,14 +371,19 @@ class _OAVATOracleWhen(_OAVAT):
         return guide if self.guide == "truth" else self._filter_guide(a, info)
 
 
+def rotation(yaw: float) -> np.ndarray:
+    """(2, 2) counter-clockwise rotation by ``yaw`` rad."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
 def odometry_in_world(drone_pose: Any, odometry: Any) -> tuple[float, np.ndarray]:
     """(yaw rad, (2,) offset m): world = R(yaw) @ p + offset for a point p of the pipeline's
     odometry frame at this step, from the simulator's true ``drone_pose`` (x, y, z, yaw) and the
     pipeline's `Odometry` (x, y, yaw) of the same instant (its drift then does not count)."""
     yaw = float(drone_pose[3]) - float(odometry.yaw)
-    c, s = math.cos(yaw), math.sin(yaw)
-    ox, oy = float(odometry.x), float(odometry.y)
-    return yaw, np.array([float(drone_pose[0]) - (c * ox - s * oy), float(drone_pose[1]) - (s * ox + c * oy)])
+    offset = np.asarray(drone_pose[:2], dtype=np.float64) - rotation(yaw) @ np.array([float(odometry.x), float(odometry.y)])
+    return yaw, offset
 
 
 class _OAVATMapSlide(_OAVAT):
@@ -405,7 +404,7 @@ class _OAVATMapSlide(_OAVAT):
     def _rotation(self) -> tuple[np.ndarray, np.ndarray]:
         """(R, d): world = R @ odometry + d at this step (`odometry_in_world`)."""
         a, d = odometry_in_world(self._pose, self.pipe.odometry)
-        return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]), d
+        return rotation(a), d
 
     def _wrap(self, ground) -> None:
         from algorithms.tracking.obstacle_coast import slide_step
@@ -418,10 +417,9 @@ class _OAVATMapSlide(_OAVAT):
             p0, v0 = ground.position, ground.velocity
             plain(dt, coasting)
             r, d = self._rotation()
-            ahead = r @ (p0 + v0 * dt) + d
-            if self._is_free(*ahead):
-                return
             p1, v1 = slide_step(r @ p0 + d, r @ v0, dt, self._is_free)
+            if np.array_equal(v1, r @ v0):   # the plain step was free (or nothing to slide along)
+                return
             decay = math.exp(-dt / ground.config.velocity_tau_s)
             ground.set_motion(r.T @ (p1 - d), r.T @ v1 * decay)
             self.slides += 1
