@@ -27,6 +27,7 @@ import logging
 import os
 import signal
 import socket
+import sys
 import threading
 import time
 from typing import Optional
@@ -305,3 +306,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     if args.json:
         print(json.dumps(out))
     return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

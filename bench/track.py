@@ -387,3 +387,7 @@ def main(argv: Optional[list[str]] = None) -> int:
                           "steps_per_s_wall": steps / wall if wall else 0.0, "jobs": args.jobs,
                           "max_steps": args.max_steps, "seed": args.seed}))
     return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
