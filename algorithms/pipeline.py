@@ -168,6 +168,13 @@ class PipelineConfig:
     # walker mostly turns round the corner it vanished at while the constant-velocity
     # prediction runs on into open space (see algorithms/README.md, seventh round).
     plan_box_lead: float = 0.5
+    # ... and that box's width and height are multiplied by plan_box_scale about its centre: the
+    # planner was trained on targets ~4 m away (Planning-20k box heights 0.30-0.54 of the image,
+    # p10-p90) while the loop plans on targets ~2.5 m away (0.53-0.75), outside what it has seen;
+    # a scale under 1 moves the condition back into that range (the faced point, the controller
+    # and the direct-line check keep the unscaled prediction). 1 = off (algorithms/README.md,
+    # thirty-sixth round).
+    plan_box_scale: float = 1.0
     ground: GroundConfig = field(default_factory=GroundConfig)
     ema: EMAConfig = field(default_factory=EMAConfig)
     # look-alikes seen beside the confidently tracked target are remembered as not-the-target
@@ -209,6 +216,8 @@ class PipelineConfig:
             raise ValueError(f"PipelineConfig.camera_hfov_deg must be in [0, 180), got {self.camera_hfov_deg}")
         if not 0.0 <= self.plan_box_lead <= 1.0:
             raise ValueError(f"PipelineConfig.plan_box_lead must be in [0, 1], got {self.plan_box_lead}")
+        if not (math.isfinite(self.plan_box_scale) and 0.0 < self.plan_box_scale <= 4.0):
+            raise ValueError(f"PipelineConfig.plan_box_scale must be in (0, 4], got {self.plan_box_scale}")
         if not self.coast_velocity_tau_s > 0.0:
             raise ValueError(f"PipelineConfig.coast_velocity_tau_s must be > 0, got {self.coast_velocity_tau_s}")
         if not (self.lost_approach_speed >= 0.0 and self.nominal_distance_m > 0.0 and self.max_approach_m >= 0.0):
@@ -572,7 +581,8 @@ class StepResult:
     n_candidates: int = 0
     snapped: bool = False          # the tracker was re-initialised on a matched candidate (drift)
     plan_box: np.ndarray | None = None  # PREDICT/PLAN with world-frame coasting: the box the planner
-    #                                     is conditioned on (PipelineConfig.plan_box_lead), else None
+    #                                     is conditioned on (PipelineConfig.plan_box_lead and
+    #                                     plan_box_scale), else None
 
 
 class OAVATPipeline:
@@ -930,6 +940,8 @@ class OAVATPipeline:
         if self.state.phase in (Phase.PREDICT, Phase.PLAN) and ground is not None and ground.initialized:
             predicted_box = ground.box(self.odometry, self.aspect)
             plan_box = ground.box(self.odometry, self.aspect, ground.toward_prediction(cfg.plan_box_lead))
+            if plan_box is not None:
+                plan_box = plan_box * np.array([1.0, 1.0, cfg.plan_box_scale, cfg.plan_box_scale])
         if self.state.phase != Phase.PLAN:
             self._approach_left = None
         if self.state.phase in (Phase.TRACK, Phase.DETECT):

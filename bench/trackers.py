@@ -181,7 +181,8 @@ class _OAVAT:
 
     def __init__(self, augment: bool = True, ema: str = "ema", kalman: str = "confidence",
                  planner: Optional[str] = "full", critic: bool = True, true_box: bool = False,
-                 plan_box_lead: Optional[float] = None, distractors: bool = True,
+                 plan_box_lead: Optional[float] = None, plan_box_scale: Optional[float] = None,
+                 distractors: bool = True,
                  measured_motion: bool = True, scan_pursuit: bool = True, direct_when_clear: bool = False,
                  guidance: Optional["GuidanceConfig"] = None, close_look: bool = False,
                  trail: bool = False, wide_box_range: str = "height", peek: bool = False) -> None:
@@ -193,6 +194,7 @@ class _OAVAT:
         self.augment, self.ema, self.kalman, self.planner_variant = augment, ema, kalman, planner
         self.distractors = distractors   # the distractor memory (algorithms/perception/distractors.py)
         self.plan_box_lead = plan_box_lead   # None: PipelineConfig's default
+        self.plan_box_scale = plan_box_scale  # None: PipelineConfig's default
         self.true_box = true_box and planner is not None
         self._planner_factory: Optional[Callable[[], Any]] = None
         if planner is not None:
@@ -230,6 +232,8 @@ class _OAVAT:
                                   wide_box_range=self.wide_box_range)
         if self.plan_box_lead is not None:
             cfg = dataclasses.replace(cfg, plan_box_lead=self.plan_box_lead)
+        if self.plan_box_scale is not None:
+            cfg = dataclasses.replace(cfg, plan_box_scale=self.plan_box_scale)
         self.hook = self._planner_factory(world.config.dt) if self._planner_factory else None
         planner = _TrueBoxHook(self.hook) if self.true_box else self.hook
         self.pipe = OAVATPipeline(cfg, proto, LabelImageSegmenter(), desc, planner=planner)
@@ -484,6 +488,8 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
                                  lambda: _OAVAT(plan_box_lead=1.0)),
     "oavat-plan-on-sighting": ("planner conditioned on the last sighting itself (plan_box_lead 0)",
                                lambda: _OAVAT(plan_box_lead=0.0)),
+    "oavat-plan-box-half": ("planner conditioned on the plan box at half its size (plan_box_scale 0.5)",
+                            lambda: _OAVAT(plan_box_scale=0.5)),
     "oavat-no-memory": ("without the distractor memory (look-alikes seen beside the target)",
                         lambda: _OAVAT(distractors=False)),
     "oavat-commanded-motion": ("dead reckoning from the commands sent, not the velocity telemetry",

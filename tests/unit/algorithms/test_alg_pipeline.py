@@ -284,6 +284,28 @@ def test_the_planner_is_conditioned_on_the_box_between_the_last_sighting_and_the
         PipelineConfig(plan_box_lead=1.5)
 
 
+def test_the_plan_box_scale_shrinks_the_planners_box_about_its_centre_and_nothing_else(occl):
+    from algorithms.planning.recovery import PlanSchedule, RecoveryController
+
+    got = {}
+    for scale in (1.0, 0.5):
+        planner = RecordingPlanner()
+        hook = RecoveryController(planner, dt=0.1, schedule=PlanSchedule(replan_every=1000, max_plans=1),
+                                  direct_when_clear=False)
+        cfg = PipelineConfig(camera_hfov_deg=70.2, plan_box_scale=scale, state=StateMachineConfig(plan_after=5))
+        res = run(OAVATPipeline(cfg, proto_of(occl), SEG, DESC, planner=hook), occl)
+        got[scale] = next(r for r in res if r.phase == Phase.PLAN), planner.boxes[0]
+    (full, seen_full), (half, seen_half) = got[1.0], got[0.5]
+    assert half.plan_box[:2] == pytest.approx(full.plan_box[:2])           # same centre
+    assert half.plan_box[2:] == pytest.approx(0.5 * full.plan_box[2:])     # half the width and height
+    assert seen_half == pytest.approx(seen_full * np.array([1, 1, 0.5, 0.5]))   # what the planner saw
+    assert half.predicted_box == pytest.approx(full.predicted_box)         # the prediction is not scaled
+    assert half.action == pytest.approx(full.action)                       # (the recording planner ignores its box)
+    for bad in (0.0, -0.5, float("nan"), 4.5):
+        with pytest.raises(ValueError, match="plan_box_scale"):
+            PipelineConfig(plan_box_scale=bad)
+
+
 def test_recovery_plans_on_the_plan_box_and_faces_the_predicted_box():
     from algorithms.planning.recovery import PlanSchedule, RecoveryController
 
