@@ -22,7 +22,10 @@ dropped and counted). The loop's own states, labelled by the expert: one round o
 
 Variants (``--variants``): ``full`` (shipped model, 5 draws, critic, sight selection),
 ``full-nosight``, ``full-truebox`` (conditioned on the ground-truth amodal box), ``nobox``,
-``straight`` (straight-line baseline), ``stay`` (no motion). Blocking and CPU bound; ``record``
+``straight`` (straight-line baseline), ``stay`` (no motion). ``score --box-scale S`` multiplies the
+width and height of the box the box-conditioned variants (``full*``) plan on by S about its centre,
+as ``PipelineConfig.plan_box_scale`` does in the loop (states recorded with a scale store the scaled
+box; ``straight`` keeps the stored one). Blocking and CPU bound; ``record``
 takes one episode's time (~10-30 s) per episode, ``score`` ~0.1 s per state and variant.
 """
 from __future__ import annotations
@@ -119,9 +122,13 @@ def _planners(variants: Sequence[str], weights: Path) -> dict[str, Any]:
 
 
 def score(files: Sequence[Path], variants: Sequence[str] = VARIANTS, weights: Optional[Path] = None,
-          drone_radius_m: float = 0.15, rho_max: float = 7.5) -> dict[str, Any]:
+          drone_radius_m: float = 0.15, rho_max: float = 7.5, box_scale: float = 1.0) -> dict[str, Any]:
     """Re-plan every stored state with each variant -> {variant: {"los_at_end": [per FUTURE_STEPS],
-    "collision_rate", "length_m"}, "expert": {"reachable", "length_m"}, "states": N}."""
+    "collision_rate", "length_m"}, "expert": {"reachable", "length_m"}, "states": N}; ``box_scale``:
+    the ``full*`` variants plan on the box with its width and height times this."""
+    if not (np.isfinite(box_scale) and 0.0 < box_scale <= 4.0):
+        raise ValueError(f"box_scale must be in (0, 4], got {box_scale}")
+    size = np.array([1.0, 1.0, box_scale, box_scale])
     import torch
 
     from algorithms.planning.geometry import body_to_world
@@ -146,6 +153,8 @@ def score(files: Sequence[Path], variants: Sequence[str] = VARIANTS, weights: Op
                 box = d["box"][i]
                 if name == "full-truebox" and np.all(np.isfinite(d["truebox"][i])) and d["truebox"][i][3] > 0:
                     box = d["truebox"][i]
+                if name.startswith("full"):
+                    box = np.asarray(box, dtype=np.float64) * size
                 wp = np.zeros((1, 2)) if pl is None else pl.plan(d["image"][i], box, seed=i).waypoints
                 world = body_to_world(np.vstack([np.zeros((1, 2)), wp]), pose)
                 hit = not bool(np.all(segments_free(inflated.occupied, inflated, world[:-1], world[1:])))
@@ -213,6 +222,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--variants", default=",".join(VARIANTS))
     s.add_argument("--weights", default=None, help="folder with planner.pt, planner-nobox.pt, freespace.pt "
                                                    "(default: the shipped ones)")
+    s.add_argument("--box-scale", type=float, default=1.0,
+                   help="the full* variants plan on the box with its width and height times this "
+                        "(PipelineConfig.plan_box_scale; default 1)")
     s.add_argument("--json", action="store_true", help="print one JSON object on the last line")
     lb = sub.add_parser("label", help="expert paths for stored states: training samples for train --extra")
     lb.add_argument("states", nargs="+", help=".npz files or folders of them")
@@ -263,7 +275,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         np.savez_compressed(args.out, **out)
         print(f"replay label: {len(out['box'])} samples -> {args.out}")
         return 0
-    res = score(files, [v for v in args.variants.split(",") if v], args.weights)
+    try:
+        res = score(files, [v for v in args.variants.split(",") if v], args.weights, box_scale=args.box_scale)
+    except ValueError as exc:
+        print(f"oavat planner replay score: {exc}", file=sys.stderr)
+        return 2
     stream = sys.stderr if args.json else sys.stdout
     print(f"{res['states']} plan states; line of sight from the end point to the target "
           f"{', '.join(f'+{t:.0f} s' for t in res['future_s'])}", file=stream)

@@ -86,3 +86,28 @@ def test_label_gives_the_expert_path_to_a_viewpoint_of_the_target_one_second_on(
     np.savez_compressed(tmp_path / "bad.npz", **d)
     assert replay.main(["label", str(tmp_path / "bad.npz"), "--out", str(tmp_path / "x.npz")]) == 2
     assert "nothing to label" in capsys.readouterr().err
+
+
+def test_box_scale_conditions_the_full_planner_on_a_smaller_box_and_nothing_else(tmp_path, monkeypatch, capsys):
+    _wall_state(tmp_path / "s.npz")
+    seen = []
+
+    class Recording:
+        def __init__(self, inner):
+            self.inner = inner
+
+        def plan(self, image, box, seed=None):
+            seen.append(np.asarray(box, dtype=np.float64).copy())
+            return self.inner.plan(image, box, seed=seed)
+
+    real = replay._planners
+    monkeypatch.setattr(replay, "_planners",
+                        lambda variants, weights: {k: Recording(v) for k, v in real(variants, weights).items()})
+    plain = replay.score([tmp_path / "s.npz"], ["full", "straight"])
+    half = replay.score([tmp_path / "s.npz"], ["full", "straight"], box_scale=0.5)
+    stored = np.array([0.5, 0.62, 0.16, 0.4])
+    assert np.allclose(seen[0], stored) and np.allclose(seen[1], stored)          # full, straight
+    assert np.allclose(seen[2], [0.5, 0.62, 0.08, 0.2]) and np.allclose(seen[3], stored)
+    assert half["straight"] == plain["straight"]
+    assert replay.main(["score", str(tmp_path), "--variants", "stay", "--box-scale", "0"]) == 2
+    assert "box_scale" in capsys.readouterr().err
