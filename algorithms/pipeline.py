@@ -172,9 +172,9 @@ class PipelineConfig:
     # planner was trained on targets ~4 m away (Planning-20k box heights 0.30-0.54 of the image,
     # p10-p90) while the loop plans on targets ~2.5 m away (0.53-0.75), outside what it has seen;
     # a scale under 1 moves the condition back into that range (the faced point, the controller
-    # and the direct-line check keep the unscaled prediction). 1 = off (algorithms/README.md,
-    # thirty-sixth round).
-    plan_box_scale: float = 1.0
+    # and the direct-line check keep the unscaled prediction). 0.5 since session 36: occlusion maps
+    # 156 of 270 against 139 at 1 (algorithms/README.md, thirty-sixth round); 1 = off.
+    plan_box_scale: float = 0.5
     ground: GroundConfig = field(default_factory=GroundConfig)
     ema: EMAConfig = field(default_factory=EMAConfig)
     # look-alikes seen beside the confidently tracked target are remembered as not-the-target

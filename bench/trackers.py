@@ -21,6 +21,9 @@
     oavat-plan-on-prediction  the planner conditioned on the world-frame prediction itself
                      (plan_box_lead 1.0, the paper's choice and session 6's default) rather than
                      on the point halfway back to the last sighting
+    oavat-plan-box-unscaled  the planner conditioned on the plan box at its own size
+                     (plan_box_scale 1, the default before session 36) rather than at half of it
+                     (oavat-plan-box-half, the default's value)
     oavat-no-memory  without the distractor memory (look-alikes seen beside the target)
     oavat-commanded-motion  dead-reckons the drone's own motion from the commands it sent rather
                      than from the vehicle's velocity telemetry (`info["flown"]`; the default
@@ -488,8 +491,10 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
                                  lambda: _OAVAT(plan_box_lead=1.0)),
     "oavat-plan-on-sighting": ("planner conditioned on the last sighting itself (plan_box_lead 0)",
                                lambda: _OAVAT(plan_box_lead=0.0)),
-    "oavat-plan-box-half": ("planner conditioned on the plan box at half its size (plan_box_scale 0.5)",
-                            lambda: _OAVAT(plan_box_scale=0.5)),
+    "oavat-plan-box-half": ("planner conditioned on the plan box at half its size (plan_box_scale 0.5, "
+                            "the default since session 36)", lambda: _OAVAT(plan_box_scale=0.5)),
+    "oavat-plan-box-unscaled": ("planner conditioned on the plan box at its own size (plan_box_scale 1, "
+                                "the default before session 36)", lambda: _OAVAT(plan_box_scale=1.0)),
     "oavat-no-memory": ("without the distractor memory (look-alikes seen beside the target)",
                         lambda: _OAVAT(distractors=False)),
     "oavat-commanded-motion": ("dead reckoning from the commands sent, not the velocity telemetry",

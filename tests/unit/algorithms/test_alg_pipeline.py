@@ -267,7 +267,8 @@ def test_the_planner_is_conditioned_on_the_box_between_the_last_sighting_and_the
         planner = RecordingPlanner()
         hook = RecoveryController(planner, dt=0.1, schedule=PlanSchedule(replan_every=1000, max_plans=1),
                                   direct_when_clear=False)
-        cfg = PipelineConfig(camera_hfov_deg=70.2, plan_box_lead=lead, state=StateMachineConfig(plan_after=5))
+        cfg = PipelineConfig(camera_hfov_deg=70.2, plan_box_lead=lead, plan_box_scale=1.0,
+                             state=StateMachineConfig(plan_after=5))
         res = run(OAVATPipeline(cfg, proto_of(occl), SEG, DESC, planner=hook), occl)
         first = next(r for r in res if r.phase == Phase.PLAN)   # the frame of the one plan
         assert first.plan_box is not None and len(planner.boxes) == 1

@@ -107,9 +107,10 @@ def test_tracking_publishes_the_world_frame_prediction_while_the_target_is_hidde
     assert st.kalman is not None and st.kalman[4:] == (0.0, 0.0, 0.0, 0.0)  # no image velocity to extrapolate
     assert np.allclose(st.box, t.pipeline.amodal(t.pipeline.ground.box(t.pipeline.odometry, t.pipeline.aspect)))
     assert boxes[-1][0] < boxes[0][0] - 20   # the drone turned right: the hidden target drifts left in the image
-    pipe = t.pipeline   # the planner's box: halfway from the last sighting to the prediction (plan_box_lead)
-    g = pipe.ground
-    assert np.allclose(st.plan_box, pipe.amodal(g.box(pipe.odometry, pipe.aspect, g.toward_prediction(0.5))))
+    pipe = t.pipeline   # the planner's box: halfway from the last sighting to the prediction (plan_box_lead),
+    g = pipe.ground     # its size times plan_box_scale
+    size = np.array([1.0, 1.0, pipe.config.plan_box_scale, pipe.config.plan_box_scale])
+    assert np.allclose(st.plan_box, pipe.amodal(g.box(pipe.odometry, pipe.aspect, g.toward_prediction(0.5)) * size))
     assert abs(st.plan_box[0] - st.box[0]) > 2, "the prediction walked on from the last sighting"
 
 
