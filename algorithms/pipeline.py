@@ -64,7 +64,8 @@ from algorithms.tracking.kalman import ConfidenceKalman, KalmanConfig
 from algorithms.tracking.ortrack import ORTrackConfig, ORTrackTracker
 from algorithms.tracking.sot import DCFConfig, DCFTracker
 from algorithms.tracking.state_machine import Phase, StateMachineConfig, Transition, TrackStateMachine
-from algorithms.types import Candidate, iou_matrix, normalize_box, validate_action, validate_image, xywh_to_xyxy
+from algorithms.types import (Candidate, iou_matrix, normalize_box, scale_box_size, validate_action, validate_image,
+                              xywh_to_xyxy)
 
 __all__ = [
     "PipelineConfig", "Detections", "DetectionStage", "TrackingStage", "TrackOutput", "StepResult",
@@ -941,7 +942,7 @@ class OAVATPipeline:
             predicted_box = ground.box(self.odometry, self.aspect)
             plan_box = ground.box(self.odometry, self.aspect, ground.toward_prediction(cfg.plan_box_lead))
             if plan_box is not None:
-                plan_box = plan_box * np.array([1.0, 1.0, cfg.plan_box_scale, cfg.plan_box_scale])
+                plan_box = scale_box_size(plan_box, cfg.plan_box_scale)
         if self.state.phase != Phase.PLAN:
             self._approach_left = None
         if self.state.phase in (Phase.TRACK, Phase.DETECT):

@@ -139,6 +139,11 @@ def normalize_box(box: np.ndarray, width: int, height: int) -> np.ndarray:
     return np.asarray(box, dtype=np.float64) / np.array([width, height, width, height], dtype=np.float64)
 
 
+def scale_box_size(box: np.ndarray, factor: float) -> np.ndarray:
+    """[cx, cy, w, h] (pixels or normalized) with w and h times ``factor``, centre kept."""
+    return np.asarray(box, dtype=np.float64) * np.array([1.0, 1.0, factor, factor])
+
+
 def denormalize_box(box: np.ndarray, width: int, height: int) -> np.ndarray:
     """Normalized [cx, cy, w, h] -> pixels."""
     return np.asarray(box, dtype=np.float64) * np.array([width, height, width, height], dtype=np.float64)

@@ -128,10 +128,10 @@ def score(files: Sequence[Path], variants: Sequence[str] = VARIANTS, weights: Op
     the ``full*`` variants plan on the box with its width and height times this."""
     if not (np.isfinite(box_scale) and 0.0 < box_scale <= 4.0):
         raise ValueError(f"box_scale must be in (0, 4], got {box_scale}")
-    size = np.array([1.0, 1.0, box_scale, box_scale])
     import torch
 
     from algorithms.planning.geometry import body_to_world
+    from algorithms.types import scale_box_size
     from bench.planner.expert import plan_expert, segments_free
     from bench.trackers import PLANNER_WEIGHTS
     from sim.occupancy import OccupancyGrid
@@ -154,7 +154,7 @@ def score(files: Sequence[Path], variants: Sequence[str] = VARIANTS, weights: Op
                 if name == "full-truebox" and np.all(np.isfinite(d["truebox"][i])) and d["truebox"][i][3] > 0:
                     box = d["truebox"][i]
                 if name.startswith("full"):
-                    box = np.asarray(box, dtype=np.float64) * size
+                    box = scale_box_size(box, box_scale)
                 wp = np.zeros((1, 2)) if pl is None else pl.plan(d["image"][i], box, seed=i).waypoints
                 world = body_to_world(np.vstack([np.zeros((1, 2)), wp]), pose)
                 hit = not bool(np.all(segments_free(inflated.occupied, inflated, world[:-1], world[1:])))

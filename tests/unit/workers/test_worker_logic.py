@@ -5,6 +5,7 @@ import pytest
 
 from algorithms.planning.planner import StraightLinePlanner
 from algorithms.planning.recovery import PlanSchedule
+from algorithms.types import scale_box_size
 from protocol import CandidateMsg, CategoryLabels, Detections, FrameHeader, Keys, TrackState
 from workers.detection import DetectionLogic
 from workers.planner import PlannerLogic
@@ -109,8 +110,8 @@ def test_tracking_publishes_the_world_frame_prediction_while_the_target_is_hidde
     assert boxes[-1][0] < boxes[0][0] - 20   # the drone turned right: the hidden target drifts left in the image
     pipe = t.pipeline   # the planner's box: halfway from the last sighting to the prediction (plan_box_lead),
     g = pipe.ground     # its size times plan_box_scale
-    size = np.array([1.0, 1.0, pipe.config.plan_box_scale, pipe.config.plan_box_scale])
-    assert np.allclose(st.plan_box, pipe.amodal(g.box(pipe.odometry, pipe.aspect, g.toward_prediction(0.5)) * size))
+    plan_box = scale_box_size(g.box(pipe.odometry, pipe.aspect, g.toward_prediction(0.5)), pipe.config.plan_box_scale)
+    assert np.allclose(st.plan_box, pipe.amodal(plan_box))
     assert abs(st.plan_box[0] - st.box[0]) > 2, "the prediction walked on from the last sighting"
 
 
