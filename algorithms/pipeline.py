@@ -146,6 +146,13 @@ class PipelineConfig:
     switch_requires_instance: bool = False  # True: only while the tracker box is on a segmented instance
     switch_margin: float = 0.15        # TRACK: re-acquire on another candidate that beats the tracked one's
     #                                    prototype similarity by this much (inf = never)
+    # TRACK: re-acquire on another candidate that beats the tracked instance's similarity to the
+    # *offline* prototype (the anchor) by this much, and reset the live prototype to the anchor:
+    # the EMA learnt a look-alike the tracker slid onto (inf = never, the default). Lock-step
+    # only (the service's detection worker owns the EMA and is not told of the reset). At 0.1:
+    # 146 of 180 on the distractor maps against 151, more identity failures (16 against 12):
+    # one reference view is a worse judge than the live prototype (algorithms/README.md, s37)
+    anchor_switch_margin: float = math.inf
     # World-frame coasting (algorithms/tracking/ground.py): while the target is hidden, the
     # predicted box is the projection of a ground-plane constant-velocity filter fed by the
     # tracked boxes and dead-reckoned from the executed commands, not the image-space Kalman
@@ -231,6 +238,8 @@ class PipelineConfig:
                              f"{self.amodal_aspect_rate}")
         if not self.switch_margin > 0.0:
             raise ValueError(f"PipelineConfig.switch_margin must be > 0, got {self.switch_margin}")
+        if not self.anchor_switch_margin > 0.0:
+            raise ValueError(f"PipelineConfig.anchor_switch_margin must be > 0, got {self.anchor_switch_margin}")
         if not self.redetect_max_scale >= 1.0:
             raise ValueError(f"PipelineConfig.redetect_max_scale must be >= 1, got {self.redetect_max_scale}")
         if not self.reach_speed_mps > 0:
@@ -259,6 +268,8 @@ SIMILARITY_THRESHOLDS: dict[str, dict[str, float]] = {
     # rounded as measured) puts the tracker's confidence at eta_c where the similarity is eta_s, so
     # that re-detection and tracking agree on what is the target
     "hsv_stripes_v2": {"eta_s": 0.7, "min_similarity": 0.7, "min_anchor_similarity": 0.65,
+                       "tracker_sim_low": 0.607, "tracker_sim_high": 0.98},
+    "hsv_stripes_v3": {"eta_s": 0.7, "min_similarity": 0.7, "min_anchor_similarity": 0.65,
                        "tracker_sim_low": 0.607, "tracker_sim_high": 0.98},
 }
 
@@ -831,6 +842,16 @@ class OAVATPipeline:
                     t = cfg.tracker
                     conf = float(np.clip((sim - t.sim_low) / (t.sim_high - t.sim_low), 0.0, 1.0))
                     snapped = True
+                elif jt is not None and math.isfinite(cfg.anchor_switch_margin):
+                    k = self._anchor_switch(det, jt, known, z, reach_on)
+                    if k is not None:
+                        self.detection.updater.set_vector(self.detection.updater.anchor)
+                        z = det.candidates[k].box.copy()
+                        sim = float(cosine_similarity(self.detection.prototype, det.features[k:k + 1])[0])
+                        self.tracking.acquire(image_rgb, z)
+                        t = cfg.tracker
+                        conf = float(np.clip((sim - t.sim_low) / (t.sim_high - t.sim_low), 0.0, 1.0))
+                        snapped = True
             if det is not None:
                 ious = iou_matrix(z, det.boxes)[0] if len(det) else np.zeros(0)
                 j = int(np.argmax(ious)) if ious.size and ious.max() >= cfg.overlap_iou else None
@@ -953,6 +974,17 @@ class OAVATPipeline:
         self._last_action = np.asarray(action, dtype=np.float64).copy()
         return StepResult(self.state.phase, box_out, conf, action, events, predicted_box, sim, ema,
                           0 if det is None else len(det), snapped, plan_box)
+
+    def _anchor_switch(self, det: Detections, jt: int, known: np.ndarray, z: np.ndarray, reach_on: bool) -> int | None:
+        """The candidate to re-acquire on by the offline prototype (``anchor_switch_margin``), or
+        None: the best match to the anchor among those not remembered as look-alikes, above eta_s,
+        of plausible size, beating the tracked instance ``jt``'s anchor similarity by the margin."""
+        cfg = self.config
+        a_all = cosine_similarity(self.detection.updater.anchor, det.features)
+        k = int(np.argmax(np.where(known, -np.inf, a_all)))
+        if k == jt or known[k] or a_all[k] <= cfg.eta_s or a_all[k] - a_all[jt] < cfg.anchor_switch_margin:
+            return None
+        return k if _scale_ok(det.boxes[k], z, cfg.redetect_max_scale, reach_on) else None
 
     def peek_hidden(self, phase: Phase) -> bool | None:
         """Whether the target is partly or wholly hidden this step, as the peek judges it (needs

@@ -188,7 +188,10 @@ class _OAVAT:
                  distractors: bool = True,
                  measured_motion: bool = True, scan_pursuit: bool = True, direct_when_clear: bool = False,
                  guidance: Optional["GuidanceConfig"] = None, close_look: bool = False,
-                 trail: bool = False, wide_box_range: str = "height", peek: bool = False) -> None:
+                 trail: bool = False, wide_box_range: str = "height", peek: bool = False,
+                 descriptor: Optional[dict] = None, anchor_switch_margin: Optional[float] = None) -> None:
+        self.descriptor = descriptor   # HSVStripeConfig fields (None: the default descriptor)
+        self.anchor_switch_margin = anchor_switch_margin   # None: PipelineConfig's default
         self.wide_box_range = wide_box_range   # what a too-wide box's restored height is trusted for
         self.close_look = close_look   # back off from a close, half-matching person while lost
         self.trail = trail   # keep to the target's own path (algorithms/control/trail.py)
@@ -209,7 +212,7 @@ class _OAVAT:
                 guidance=guidance)
 
     def reset(self, world, obs, info) -> None:
-        from algorithms.perception.descriptor import HSVStripeDescriptor
+        from algorithms.perception.descriptor import HSVStripeConfig, HSVStripeDescriptor
         from algorithms.perception.ema import EMAConfig
         from algorithms.perception.prototype import build_prototype
         from algorithms.perception.segmenter import GivenTarget, LabelImageSegmenter
@@ -220,7 +223,7 @@ class _OAVAT:
         from service.sim_drone import reference_with_mask
 
         rgb, mask = reference_with_mask(world)
-        desc = HSVStripeDescriptor()
+        desc = HSVStripeDescriptor(None if self.descriptor is None else HSVStripeConfig(**self.descriptor))
         proto = build_prototype(rgb, GivenTarget(Candidate(box_from_mask(mask), mask)), desc, augment=self.augment)
         base = calibrated_config(PipelineConfig(), desc.name)
         c = world.config   # the simulated camera turns with our yaw: compensate the Kalman box for it
@@ -237,6 +240,8 @@ class _OAVAT:
             cfg = dataclasses.replace(cfg, plan_box_lead=self.plan_box_lead)
         if self.plan_box_scale is not None:
             cfg = dataclasses.replace(cfg, plan_box_scale=self.plan_box_scale)
+        if self.anchor_switch_margin is not None:
+            cfg = dataclasses.replace(cfg, anchor_switch_margin=self.anchor_switch_margin)
         self.hook = self._planner_factory(world.config.dt) if self._planner_factory else None
         planner = _TrueBoxHook(self.hook) if self.true_box else self.hook
         self.pipe = OAVATPipeline(cfg, proto, LabelImageSegmenter(), desc, planner=planner)
@@ -476,6 +481,13 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
     "fan": ("category-level detection + PID (Follow-Anything style)", _Fan),
     "oavat": ("full OA-VAT pipeline", lambda: _OAVAT()),
     "oavat-no-aug": ("prototype without flip augmentation", lambda: _OAVAT(augment=False)),
+    "oavat-hsv-ratio": ("HSV stripes with the stripes' brightness ratios (hsv_stripes_v3)",
+                        lambda: _OAVAT(descriptor={"ratio_bins": 6, "ratio_weight": 0.7})),
+    "oavat-anchor-switch": ("re-acquire on whoever beats the tracked person's match to the offline prototype by 0.1",
+                            lambda: _OAVAT(anchor_switch_margin=0.1)),
+    "oavat-hsv-ratio-anchor": ("oavat-hsv-ratio with the anchor switch",
+                               lambda: _OAVAT(descriptor={"ratio_bins": 6, "ratio_weight": 0.7},
+                                              anchor_switch_margin=0.1)),
     "oavat-no-ema": ("no online prototype enhancement", lambda: _OAVAT(ema="none")),
     "oavat-avg-ema": ("running-average enhancement", lambda: _OAVAT(ema="average")),
     "oavat-no-kf": ("no Kalman filter", lambda: _OAVAT(kalman="none")),

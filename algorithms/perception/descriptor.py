@@ -19,13 +19,16 @@ Backends
   the box runs past the image's top or bottom (a person extended amodally below the image's
   edge): the rows outside the image are empty, so the visible stripes stay where they belong.
   It distinguishes instances by clothing colour layout; it does *not* model
-  texture or shape, so two people dressed alike are not separable.
+  texture or shape, so two people dressed alike are not separable. Optional
+  brightness-ratio blocks (``HSVStripeConfig.ratio_bins``, "hsv_stripes_v3") tell a
+  light from a dark version of one hue; off by default (measured, see the config).
 - :class:`Dinov3Descriptor`: official DINOv3 ViT (see ``dinov3.py``) on the
   crop resized to ``input_size``, masked average of the patch tokens.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol, Sequence, runtime_checkable
@@ -97,6 +100,15 @@ class HSVStripeConfig:
     sat_min: int = 50  # OpenCV S in [0, 255]; below this a pixel counts as achromatic
     val_min: int = 40  # very dark pixels are achromatic whatever their hue
     soft: bool = True  # linear two-bin assignment ("hsv_stripes_v2"; False: hard bins, "hsv_stripes_v1")
+    # brightness of each stripe relative to the one above it: log(mean V below / mean V above),
+    # soft-binned over +-ratio_range; 0 bins = off (the default). A global light change scales
+    # every stripe's V alike, so the ratio survives it where absolute value bins do not (beige vs
+    # khaki trousers under the same shirt). Each ratio is one more block, weighted ratio_weight
+    # ("hsv_stripes_v3"). Oracle-flown views: rank-1 0.946 -> 0.972; closed loop 141 of 180
+    # against 151: a partly hidden target's stripes lose their ratios (algorithms/README.md, s37).
+    ratio_bins: int = 0
+    ratio_range: float = 1.2
+    ratio_weight: float = 0.7
 
     def __post_init__(self) -> None:
         s = self.stripes
@@ -105,6 +117,9 @@ class HSVStripeConfig:
         for name in ("h_bins", "s_bins", "cv_bins", "v_bins"):
             if getattr(self, name) < 1:
                 raise ValueError(f"HSVStripeConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.ratio_bins < 0 or (self.ratio_bins and (self.ratio_range <= 0 or self.ratio_weight <= 0)):
+            raise ValueError("HSVStripeConfig: ratio_bins must be >= 0, and with ratio bins ratio_range and "
+                             f"ratio_weight > 0 (got {self.ratio_bins}, {self.ratio_range}, {self.ratio_weight})")
 
 
 class HSVStripeDescriptor:
@@ -113,10 +128,11 @@ class HSVStripeDescriptor:
     def __init__(self, config: HSVStripeConfig | None = None) -> None:
         self.config = config or HSVStripeConfig()
         c = self.config
-        self.name = "hsv_stripes_v2" if c.soft else "hsv_stripes_v1"
+        self.name = ("hsv_stripes_v2" if c.soft else "hsv_stripes_v1") if not c.ratio_bins else "hsv_stripes_v3"
         self._n_chrom = c.h_bins * c.s_bins * c.cv_bins
         self._per_stripe = self._n_chrom + c.v_bins
-        self.dim = self._per_stripe * (len(c.stripes) - 1)
+        n_stripes = len(c.stripes) - 1
+        self.dim = self._per_stripe * n_stripes + c.ratio_bins * (n_stripes - 1)
 
     def _hist(self, hsv: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """Histogram of the masked pixels of an (h, w, 3) OpenCV HSV stripe (sqrt of the mass)."""
@@ -174,17 +190,41 @@ class HSVStripeDescriptor:
             top = int(np.floor(y1))
             hh = int(np.ceil(y2)) - top
             shift = max(top, 0) - top    # rows of the box above the image
-            parts = []
+            parts, means = [], []
             for a, b in zip(self.config.stripes, self.config.stripes[1:]):
                 r0, r1 = int(round(a * hh)), max(int(round(b * hh)), int(round(a * hh)) + 1)
                 r0, r1 = max(r0 - shift, 0), min(r1 - shift, crop.shape[0])
-                if r0 >= r1:
+                m = mask[r0:r1] if r0 < r1 else None
+                if m is None or not m.any():
                     parts.append(np.zeros(self._per_stripe))
+                    means.append(None)
                     continue
-                parts.append(self._hist(hsv[r0:r1], mask[r0:r1]))
+                parts.append(self._hist(hsv[r0:r1], m))
+                means.append(float(hsv[r0:r1][..., 2][m].mean()))
+            if self.config.ratio_bins:
+                parts += self._ratio_blocks(means)
             vec = np.concatenate(parts)
             out[i] = l2_normalize(vec).astype(np.float32)  # mask non-empty => some stripe non-zero
         return out
+
+
+    def _ratio_blocks(self, means: list[float | None]) -> list[np.ndarray]:
+        """One soft one-hot block per pair of neighbouring stripes: log(mean V below / above)
+        over +-ratio_range, scaled by ratio_weight; zeros where either stripe is empty or black."""
+        c = self.config
+        blocks = []
+        for up, down in zip(means, means[1:]):
+            block = np.zeros(c.ratio_bins)
+            if up is not None and down is not None and up > 0 and down > 0:
+                r = math.log(down / up)
+                coord = (np.clip(r, -c.ratio_range, c.ratio_range) + c.ratio_range) / (2 * c.ratio_range) \
+                    * (c.ratio_bins - 1)
+                (lo, hi), (wl, wh) = _split(np.array([coord]), c.ratio_bins)
+                block[lo[0]] += wl[0]
+                block[hi[0]] += wh[0]
+                block = c.ratio_weight * np.sqrt(block)
+            blocks.append(block)
+        return blocks
 
 
 def _split(coord: np.ndarray, bins: int, wrap: bool = False) -> tuple[tuple[np.ndarray, np.ndarray],

@@ -106,3 +106,33 @@ def test_anchor_gate_refuses_features_far_from_the_offline_prototype():
     assert up.propose(np.array([0.9, 0.436, 0.0])).applied
     np.testing.assert_allclose(up.anchor, [1.0, 0.0, 0.0])
     assert PrototypeUpdater(np.array([1.0, 0.0, 0.0])).propose(np.array([0.5, 0.866, 0.0])).reason != "off_anchor"
+
+
+def _poisoned(seq, **kw):
+    """A pipeline tracking the distractor whose live prototype has learnt it (the EMA followed
+    the tracker onto a look-alike), so the live switch sees nothing better."""
+    p = _pipe(seq, **kw)
+    for i in range(5):
+        p.step(seq.frames[i], i / 30.0, seq.labels[i])
+    _hijack(p, seq, 5)
+    det = p.detection.detect(seq.frames[5], seq.labels[5])
+    j = int(np.argmax([iou(b, seq.distractor_boxes[5]) for b in det.boxes]))
+    p.detection.updater.set_vector(det.features[j])
+    return p
+
+
+def test_anchor_switch_reacquires_the_target_and_resets_a_poisoned_prototype(seq):
+    p = _poisoned(seq, anchor_switch_margin=0.1)
+    anchor = p.detection.updater.anchor
+    assert float(p.detection.prototype @ anchor) < 0.95
+    r = p.step(seq.frames[6], 6 / 30.0, seq.labels[6])
+    assert r.snapped and r.box is not None and iou(r.box, seq.boxes[6]) > 0.5
+    assert float(p.detection.prototype @ anchor) > 0.95
+
+
+def test_without_the_anchor_switch_a_poisoned_prototype_keeps_the_look_alike(seq):
+    p = _poisoned(seq)   # anchor_switch_margin inf by default
+    r = p.step(seq.frames[6], 6 / 30.0, seq.labels[6])
+    assert r.box is None or iou(r.box, seq.boxes[6]) < 0.3
+    with pytest.raises(ValueError, match="anchor_switch_margin"):
+        PipelineConfig(anchor_switch_margin=0.0)
