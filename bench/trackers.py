@@ -53,6 +53,12 @@
     oavat-true-box   diagnosis, not a tracker: the full pipeline whose planner is conditioned on
                      the ground-truth amodal box (when the target is in front of the camera),
                      what a perfect prediction would give the box condition
+    oavat-hsv-ratio  the descriptor with the stripes' brightness ratios (HSVStripeConfig(ratio_bins=6),
+                     hsv_stripes_v3; session 37: 141 vs 151 of 180, off by default)
+    oavat-anchor-switch  TRACK re-acquires on whoever beats the tracked person's match to the
+                     offline prototype by 0.1 and resets the live prototype to it (PipelineConfig.
+                     anchor_switch_margin; session 37: 146 vs 151, off by default);
+                     oavat-hsv-ratio-anchor both
     oavat-guided     the planner's draws guided off the critic's predicted obstacles while they
                      are denoised (GuidanceConfig(0.15, 2)); oavat-nobox-guided the same for the
                      no-box planner
