@@ -20,7 +20,8 @@ The table also gives rank-1 (target is the best match in frames with >= 2 people
 5th percentile of the target similarity. Backends: ``hsv`` (always); ``fusion`` (HSV + ImageNet
 MobileNetV2, weights 0.5/0.5) when MobileNetV2 weights are given (``--mobilenet-weights`` or
 ``$OAVAT_MOBILENET_WEIGHTS``); ``hsv_v1`` (always: the same histograms with hard bins, the
-previous default); ``dinov3`` only with a real checkpoint (``--dinov3-weights`` or
+previous default); ``hsv_v3`` (always: the default's histograms plus the stripes' brightness
+ratios, ``HSVStripeConfig(ratio_bins=6)``, not the default); ``dinov3`` only with a real checkpoint (``--dinov3-weights`` or
 ``$OAVAT_DINOV3_WEIGHTS``) -- random weights would measure nothing. Skipped backends are listed
 with the reason. Writes ``prototype_sep.png`` (bars), ``prototype_sep.json`` (incl. extras) to
 ``--out``. ``--json`` prints, last,
@@ -52,7 +53,8 @@ def make_backends(mobilenet_weights: Optional[str], dinov3_weights: Optional[str
     from algorithms.perception.descriptor import HSVStripeConfig, HSVStripeDescriptor
 
     backends: dict[str, Any] = {"hsv": HSVStripeDescriptor(),
-                                "hsv_v1": HSVStripeDescriptor(HSVStripeConfig(soft=False))}
+                                "hsv_v1": HSVStripeDescriptor(HSVStripeConfig(soft=False)),
+                                "hsv_v3": HSVStripeDescriptor(HSVStripeConfig(ratio_bins=6))}
     skipped: dict[str, str] = {}
     mw = mobilenet_weights or os.environ.get("OAVAT_MOBILENET_WEIGHTS")
     if mw:

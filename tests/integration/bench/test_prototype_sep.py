@@ -15,7 +15,7 @@ def test_tiny_run_prints_the_spec_json_and_writes_the_plot(tmp_path, capsys, mon
     assert rc == 0
     out = capsys.readouterr().out.strip().splitlines()
     res = json.loads(out[-1])
-    assert set(res) == {"hsv", "hsv_v1"}                       # no weights given: the HSV backends only
+    assert set(res) == {"hsv", "hsv_v1", "hsv_v3"}             # no weights given: the HSV backends only
     assert set(res["hsv"]) == set(MODES) == {"raw", "augmented"}
     for name, mode in [(b, m) for b in res for m in MODES]:
         r = res[name][mode]
