@@ -813,8 +813,7 @@ class OAVATPipeline:
                 if ok:
                     z = det.candidates[res.index].box.copy()
                     sim = float(res.scores[res.index])
-                    t = cfg.tracker
-                    conf = float(np.clip((sim - t.sim_low) / (t.sim_high - t.sim_low), 0.0, 1.0))
+                    conf = self._similarity_confidence(sim)
                     self.tracking.snap(image_rgb, z)
                     snapped = True
             j = None
@@ -839,8 +838,7 @@ class OAVATPipeline:
                     z = det.candidates[k].box.copy()
                     sim = float(s_all[k])
                     self.tracking.acquire(image_rgb, z)
-                    t = cfg.tracker
-                    conf = float(np.clip((sim - t.sim_low) / (t.sim_high - t.sim_low), 0.0, 1.0))
+                    conf = self._similarity_confidence(sim)
                     snapped = True
                 elif jt is not None and math.isfinite(cfg.anchor_switch_margin):
                     k = self._anchor_switch(det, jt, known, z, reach_on)
@@ -849,8 +847,7 @@ class OAVATPipeline:
                         z = det.candidates[k].box.copy()
                         sim = float(cosine_similarity(self.detection.prototype, det.features[k:k + 1])[0])
                         self.tracking.acquire(image_rgb, z)
-                        t = cfg.tracker
-                        conf = float(np.clip((sim - t.sim_low) / (t.sim_high - t.sim_low), 0.0, 1.0))
+                        conf = self._similarity_confidence(sim)
                         snapped = True
             if det is not None:
                 ious = iou_matrix(z, det.boxes)[0] if len(det) else np.zeros(0)
@@ -974,6 +971,12 @@ class OAVATPipeline:
         self._last_action = np.asarray(action, dtype=np.float64).copy()
         return StepResult(self.state.phase, box_out, conf, action, events, predicted_box, sim, ema,
                           0 if det is None else len(det), snapped, plan_box)
+
+    def _similarity_confidence(self, sim: float) -> float:
+        """The confidence of a box re-acquired on a segmented candidate of prototype similarity
+        ``sim``: the tracker's appearance range (``DCFConfig.sim_low..sim_high``) mapped to 0..1."""
+        t = self.config.tracker
+        return float(np.clip((sim - t.sim_low) / (t.sim_high - t.sim_low), 0.0, 1.0))
 
     def _anchor_switch(self, det: Detections, jt: int, known: np.ndarray, z: np.ndarray, reach_on: bool) -> int | None:
         """The candidate to re-acquire on by the offline prototype (``anchor_switch_margin``), or

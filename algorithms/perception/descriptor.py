@@ -207,7 +207,6 @@ class HSVStripeDescriptor:
             out[i] = l2_normalize(vec).astype(np.float32)  # mask non-empty => some stripe non-zero
         return out
 
-
     def _ratio_blocks(self, means: list[float | None]) -> list[np.ndarray]:
         """One soft one-hot block per pair of neighbouring stripes: log(mean V below / above)
         over +-ratio_range, scaled by ratio_weight; zeros where either stripe is empty or black."""
