@@ -153,6 +153,11 @@ class PipelineConfig:
     # 146 of 180 on the distractor maps against 151, more identity failures (16 against 12):
     # one reference view is a worse judge than the live prototype (algorithms/README.md, s37)
     anchor_switch_margin: float = math.inf
+    # TRACK: no prototype enhancement for this long (s) after the tracked instance's box last
+    # overlapped another person's (a crossing: the tracker may have slid onto the other one, and
+    # the EMA would learn them); 0 = off (the default: only the crossing frame itself is refused).
+    # At 1 s: 144 of 180 on the distractor maps against 151 (algorithms/README.md, s37)
+    ema_hold_after_crossing_s: float = 0.0
     # World-frame coasting (algorithms/tracking/ground.py): while the target is hidden, the
     # predicted box is the projection of a ground-plane constant-velocity filter fed by the
     # tracked boxes and dead-reckoned from the executed commands, not the image-space Kalman
@@ -238,6 +243,9 @@ class PipelineConfig:
                              f"{self.amodal_aspect_rate}")
         if not self.switch_margin > 0.0:
             raise ValueError(f"PipelineConfig.switch_margin must be > 0, got {self.switch_margin}")
+        if not (math.isfinite(self.ema_hold_after_crossing_s) and self.ema_hold_after_crossing_s >= 0.0):
+            raise ValueError("PipelineConfig.ema_hold_after_crossing_s must be finite and >= 0, got "
+                             f"{self.ema_hold_after_crossing_s}")
         if not self.anchor_switch_margin > 0.0:
             raise ValueError(f"PipelineConfig.anchor_switch_margin must be > 0, got {self.anchor_switch_margin}")
         if not self.redetect_max_scale >= 1.0:
@@ -620,6 +628,7 @@ class OAVATPipeline:
         self._frame_sim: float | None = None
         self._n = 0
         self._unassociated = 0
+        self._ema_hold_until = -math.inf   # stamp before which the enhancement waits (a crossing)
         self._last_action = np.zeros(4)
         self._flown: np.ndarray | None = None
         self.odometry = Odometry()
@@ -885,7 +894,12 @@ class OAVATPipeline:
                     self.trail.add(ground.position)
                 if j is not None:   # gated: enhance only from a segmented instance, never a raw box
                     self._peek_box = det.candidates[j].box
-                    ema = self.detection.enhance(det.features[j], det, z, j)
+                    if self._crossing(det, j):
+                        self._ema_hold_until = stamp + cfg.ema_hold_after_crossing_s
+                    if stamp < self._ema_hold_until:
+                        ema = UpdateDecision(False, "crossing", float("nan"))
+                    else:
+                        ema = self.detection.enhance(det.features[j], det, z, j)
                     self._learn_aspect(det, j, (image_rgb.shape[1], image_rgb.shape[0]))
                 elif det is not None and cfg.ema.gated:
                     ema = UpdateDecision(False, "no_candidate", float("nan"))
@@ -971,6 +985,13 @@ class OAVATPipeline:
         self._last_action = np.asarray(action, dtype=np.float64).copy()
         return StepResult(self.state.phase, box_out, conf, action, events, predicted_box, sim, ema,
                           0 if det is None else len(det), snapped, plan_box)
+
+    def _crossing(self, det: Detections, j: int) -> bool:
+        """Whether the tracked instance ``j``'s box overlaps another candidate's beyond the EMA's
+        ``max_overlap`` (either covering the other), with the hold after crossings on."""
+        if self.config.ema_hold_after_crossing_s <= 0.0 or len(det) < 2:
+            return False
+        return _max_overlap_either(det.boxes[j], np.delete(det.boxes, j, axis=0)) > self.config.ema.max_overlap
 
     def _similarity_confidence(self, sim: float) -> float:
         """The confidence of a box re-acquired on a segmented candidate of prototype similarity

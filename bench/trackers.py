@@ -59,6 +59,9 @@
                      offline prototype by 0.1 and resets the live prototype to it (PipelineConfig.
                      anchor_switch_margin; session 37: 146 vs 151, off by default);
                      oavat-hsv-ratio-anchor both
+    oavat-crossing-hold  no prototype enhancement for 1 s after the tracked person's box last
+                     overlapped another person's (PipelineConfig.ema_hold_after_crossing_s;
+                     session 37: 144 vs 151, off by default)
     oavat-guided     the planner's draws guided off the critic's predicted obstacles while they
                      are denoised (GuidanceConfig(0.15, 2)); oavat-nobox-guided the same for the
                      no-box planner
@@ -195,7 +198,9 @@ class _OAVAT:
                  measured_motion: bool = True, scan_pursuit: bool = True, direct_when_clear: bool = False,
                  guidance: Optional["GuidanceConfig"] = None, close_look: bool = False,
                  trail: bool = False, wide_box_range: str = "height", peek: bool = False,
-                 descriptor: Optional[dict] = None, anchor_switch_margin: Optional[float] = None) -> None:
+                 descriptor: Optional[dict] = None, anchor_switch_margin: Optional[float] = None,
+                 ema_hold_after_crossing_s: Optional[float] = None) -> None:
+        self.ema_hold_after_crossing_s = ema_hold_after_crossing_s   # None: PipelineConfig's default
         self.descriptor = descriptor   # HSVStripeConfig fields (None: the default descriptor)
         self.anchor_switch_margin = anchor_switch_margin   # None: PipelineConfig's default
         self.wide_box_range = wide_box_range   # what a too-wide box's restored height is trusted for
@@ -248,6 +253,8 @@ class _OAVAT:
             cfg = dataclasses.replace(cfg, plan_box_scale=self.plan_box_scale)
         if self.anchor_switch_margin is not None:
             cfg = dataclasses.replace(cfg, anchor_switch_margin=self.anchor_switch_margin)
+        if self.ema_hold_after_crossing_s is not None:
+            cfg = dataclasses.replace(cfg, ema_hold_after_crossing_s=self.ema_hold_after_crossing_s)
         self.hook = self._planner_factory(world.config.dt) if self._planner_factory else None
         planner = _TrueBoxHook(self.hook) if self.true_box else self.hook
         self.pipe = OAVATPipeline(cfg, proto, LabelImageSegmenter(), desc, planner=planner)
@@ -491,6 +498,8 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
                         lambda: _OAVAT(descriptor={"ratio_bins": 6, "ratio_weight": 0.7})),
     "oavat-anchor-switch": ("re-acquire on whoever beats the tracked person's match to the offline prototype by 0.1",
                             lambda: _OAVAT(anchor_switch_margin=0.1)),
+    "oavat-crossing-hold": ("no prototype enhancement for 1 s after the tracked person's box overlapped another's",
+                            lambda: _OAVAT(ema_hold_after_crossing_s=1.0)),
     "oavat-hsv-ratio-anchor": ("oavat-hsv-ratio with the anchor switch",
                                lambda: _OAVAT(descriptor={"ratio_bins": 6, "ratio_weight": 0.7},
                                               anchor_switch_margin=0.1)),

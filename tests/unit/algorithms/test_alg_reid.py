@@ -136,3 +136,25 @@ def test_without_the_anchor_switch_a_poisoned_prototype_keeps_the_look_alike(seq
     assert r.box is None or iou(r.box, seq.boxes[6]) < 0.3
     with pytest.raises(ValueError, match="anchor_switch_margin"):
         PipelineConfig(anchor_switch_margin=0.0)
+
+
+def _ema_reasons(seq, **kw):
+    p = _pipe(seq, **kw)
+    return [None if r.ema is None else r.ema.reason
+            for r in (p.step(seq.frames[i], i / 30.0, seq.labels[i]) for i in range(len(seq.frames)))]
+
+
+def test_the_enhancement_waits_after_a_crossing():
+    seq = make_sequence(80, distractor=True)   # the two walkers' boxes overlap around frames 56-72
+    plain = _ema_reasons(seq)
+    held = _ema_reasons(seq, ema_hold_after_crossing_s=0.2)
+    # off: only the frames the distractor covers the target are refused; on: the refusal starts on
+    # the same frame and outlasts the overlap by 0.2 s (6 frames), then the enhancement resumes
+    first = plain.index("occluded")
+    last = len(plain) - 1 - plain[::-1].index("occluded")
+    assert "crossing" not in plain and plain[last + 1:last + 4] == ["updated"] * 3
+    assert held[:first] == plain[:first] and held[first] == "crossing"
+    assert all(r == "crossing" for r in held[first:last + 5])
+    assert all(r == "updated" for r in held[last + 8:])
+    with pytest.raises(ValueError, match="ema_hold_after_crossing_s"):
+        PipelineConfig(ema_hold_after_crossing_s=-1.0)
