@@ -156,7 +156,8 @@ class PipelineConfig:
     # TRACK: no prototype enhancement for this long (s) after the tracked instance's box last
     # overlapped another person's (a crossing: the tracker may have slid onto the other one, and
     # the EMA would learn them); 0 = off (the default: only the crossing frame itself is refused).
-    # At 1 s: 144 of 180 on the distractor maps against 151 (algorithms/README.md, s37)
+    # Lock-step only (the service's detection worker runs its own EMA). At 1 s: 144 of 180 on
+    # the distractor maps against 151 (algorithms/README.md, s37)
     ema_hold_after_crossing_s: float = 0.0
     # World-frame coasting (algorithms/tracking/ground.py): while the target is hidden, the
     # predicted box is the projection of a ground-plane constant-velocity filter fed by the
