@@ -855,7 +855,7 @@ class OAVATPipeline:
                     if k is not None:
                         self.detection.updater.set_vector(self.detection.updater.anchor)
                         z = det.candidates[k].box.copy()
-                        sim = float(cosine_similarity(self.detection.prototype, det.features[k:k + 1])[0])
+                        sim = self.detection.similarity(det.features[k])
                         self.tracking.acquire(image_rgb, z)
                         conf = self._similarity_confidence(sim)
                         snapped = True

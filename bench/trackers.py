@@ -193,16 +193,13 @@ class _OAVAT:
 
     def __init__(self, augment: bool = True, ema: str = "ema", kalman: str = "confidence",
                  planner: Optional[str] = "full", critic: bool = True, true_box: bool = False,
-                 plan_box_lead: Optional[float] = None, plan_box_scale: Optional[float] = None,
                  distractors: bool = True,
                  measured_motion: bool = True, scan_pursuit: bool = True, direct_when_clear: bool = False,
                  guidance: Optional["GuidanceConfig"] = None, close_look: bool = False,
                  trail: bool = False, wide_box_range: str = "height", peek: bool = False,
-                 descriptor: Optional[dict] = None, anchor_switch_margin: Optional[float] = None,
-                 ema_hold_after_crossing_s: Optional[float] = None) -> None:
-        self.ema_hold_after_crossing_s = ema_hold_after_crossing_s   # None: PipelineConfig's default
+                 descriptor: Optional[dict] = None, overrides: Optional[dict] = None) -> None:
         self.descriptor = descriptor   # HSVStripeConfig fields (None: the default descriptor)
-        self.anchor_switch_margin = anchor_switch_margin   # None: PipelineConfig's default
+        self.overrides = overrides or {}   # top-level PipelineConfig fields set over the calibrated default
         self.wide_box_range = wide_box_range   # what a too-wide box's restored height is trusted for
         self.close_look = close_look   # back off from a close, half-matching person while lost
         self.trail = trail   # keep to the target's own path (algorithms/control/trail.py)
@@ -210,8 +207,6 @@ class _OAVAT:
         self.measured_motion = measured_motion   # dead reckoning from info["flown"], not the commands
         self.augment, self.ema, self.kalman, self.planner_variant = augment, ema, kalman, planner
         self.distractors = distractors   # the distractor memory (algorithms/perception/distractors.py)
-        self.plan_box_lead = plan_box_lead   # None: PipelineConfig's default
-        self.plan_box_scale = plan_box_scale  # None: PipelineConfig's default
         self.true_box = true_box and planner is not None
         self._planner_factory: Optional[Callable[[], Any]] = None
         if planner is not None:
@@ -247,14 +242,7 @@ class _OAVAT:
                                   trail=dataclasses.replace(base.trail, enabled=self.trail),
                                   peek=dataclasses.replace(base.peek, enabled=self.peek),
                                   wide_box_range=self.wide_box_range)
-        if self.plan_box_lead is not None:
-            cfg = dataclasses.replace(cfg, plan_box_lead=self.plan_box_lead)
-        if self.plan_box_scale is not None:
-            cfg = dataclasses.replace(cfg, plan_box_scale=self.plan_box_scale)
-        if self.anchor_switch_margin is not None:
-            cfg = dataclasses.replace(cfg, anchor_switch_margin=self.anchor_switch_margin)
-        if self.ema_hold_after_crossing_s is not None:
-            cfg = dataclasses.replace(cfg, ema_hold_after_crossing_s=self.ema_hold_after_crossing_s)
+        cfg = dataclasses.replace(cfg, **self.overrides)
         self.hook = self._planner_factory(world.config.dt) if self._planner_factory else None
         planner = _TrueBoxHook(self.hook) if self.true_box else self.hook
         self.pipe = OAVATPipeline(cfg, proto, LabelImageSegmenter(), desc, planner=planner)
@@ -497,12 +485,12 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
     "oavat-hsv-ratio": ("HSV stripes with the stripes' brightness ratios (hsv_stripes_v3)",
                         lambda: _OAVAT(descriptor={"ratio_bins": 6, "ratio_weight": 0.7})),
     "oavat-anchor-switch": ("re-acquire on whoever beats the tracked person's match to the offline prototype by 0.1",
-                            lambda: _OAVAT(anchor_switch_margin=0.1)),
+                            lambda: _OAVAT(overrides={"anchor_switch_margin": 0.1})),
     "oavat-crossing-hold": ("no prototype enhancement for 1 s after the tracked person's box overlapped another's",
-                            lambda: _OAVAT(ema_hold_after_crossing_s=1.0)),
+                            lambda: _OAVAT(overrides={"ema_hold_after_crossing_s": 1.0})),
     "oavat-hsv-ratio-anchor": ("oavat-hsv-ratio with the anchor switch",
                                lambda: _OAVAT(descriptor={"ratio_bins": 6, "ratio_weight": 0.7},
-                                              anchor_switch_margin=0.1)),
+                                              overrides={"anchor_switch_margin": 0.1})),
     "oavat-no-ema": ("no online prototype enhancement", lambda: _OAVAT(ema="none")),
     "oavat-avg-ema": ("running-average enhancement", lambda: _OAVAT(ema="average")),
     "oavat-no-kf": ("no Kalman filter", lambda: _OAVAT(kalman="none")),
@@ -515,13 +503,13 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
     "oavat-world-nobox": ("the no-box planner fine-tuned the same way (planner-world-nobox.pt)",
                           lambda: _OAVAT(planner="world-nobox")),
     "oavat-plan-on-prediction": ("planner conditioned on the prediction itself (plan_box_lead 1)",
-                                 lambda: _OAVAT(plan_box_lead=1.0)),
+                                 lambda: _OAVAT(overrides={"plan_box_lead": 1.0})),
     "oavat-plan-on-sighting": ("planner conditioned on the last sighting itself (plan_box_lead 0)",
-                               lambda: _OAVAT(plan_box_lead=0.0)),
+                               lambda: _OAVAT(overrides={"plan_box_lead": 0.0})),
     "oavat-plan-box-half": ("planner conditioned on the plan box at half its size (plan_box_scale 0.5, "
-                            "the default since session 36)", lambda: _OAVAT(plan_box_scale=0.5)),
+                            "the default since session 36)", lambda: _OAVAT(overrides={"plan_box_scale": 0.5})),
     "oavat-plan-box-unscaled": ("planner conditioned on the plan box at its own size (plan_box_scale 1, "
-                                "the default before session 36)", lambda: _OAVAT(plan_box_scale=1.0)),
+                                "the default before session 36)", lambda: _OAVAT(overrides={"plan_box_scale": 1.0})),
     "oavat-no-memory": ("without the distractor memory (look-alikes seen beside the target)",
                         lambda: _OAVAT(distractors=False)),
     "oavat-commanded-motion": ("dead reckoning from the commands sent, not the velocity telemetry",

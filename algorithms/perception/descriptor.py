@@ -200,7 +200,7 @@ class HSVStripeDescriptor:
                     means.append(None)
                     continue
                 parts.append(self._hist(hsv[r0:r1], m))
-                means.append(float(hsv[r0:r1][..., 2][m].mean()))
+                means.append(float(hsv[r0:r1][..., 2][m].mean()) if self.config.ratio_bins else None)
             if self.config.ratio_bins:
                 parts += self._ratio_blocks(means)
             vec = np.concatenate(parts)

@@ -47,9 +47,9 @@ def test_the_diagnosis_is_a_named_tracker_with_a_planner():
 
 
 def test_planning_on_the_prediction_is_a_named_configuration():
-    assert make_tracker("oavat-plan-on-prediction").plan_box_lead == 1.0
-    assert make_tracker("oavat-plan-on-sighting").plan_box_lead == 0.0
-    assert make_tracker("oavat").plan_box_lead is None   # the pipeline's default (0.5)
+    assert make_tracker("oavat-plan-on-prediction").overrides["plan_box_lead"] == 1.0
+    assert make_tracker("oavat-plan-on-sighting").overrides["plan_box_lead"] == 0.0
+    assert "plan_box_lead" not in make_tracker("oavat").overrides   # the pipeline's default (0.5)
 
 
 def test_every_plan_tick_plans_by_default_and_direct_pursuit_is_a_named_configuration():
