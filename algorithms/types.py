@@ -6,6 +6,7 @@ Boxes follow docs/CONVENTIONS.md: ``numpy.ndarray`` shape (4,), float64,
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,6 +24,10 @@ __all__ = [
     "box_from_mask",
     "normalize_box",
     "denormalize_box",
+    "scale_ok",
+    "cut_top_or_bottom",
+    "max_overlap_either",
+    "max_cover",
 ]
 
 
@@ -174,3 +179,38 @@ class Candidate:
         if not np.isfinite(s):
             raise ValueError(f"Candidate.score must be finite, got {self.score}")
         self.score = s
+
+
+def scale_ok(box: np.ndarray, ref: np.ndarray, max_scale: float, larger_ok: bool = False) -> bool:
+    """Height of ``box`` within a factor ``max_scale`` of ``ref``'s (inf: always); ``larger_ok``:
+    only the lower bound (a larger box is judged elsewhere, e.g. by the reach gate)."""
+    if not math.isfinite(max_scale):
+        return True
+    r = float(box[3]) / max(float(ref[3]), 1e-6)
+    return 1.0 / max_scale <= r and (larger_ok or r <= max_scale)
+
+
+def cut_top_or_bottom(box: np.ndarray, image_height: int) -> bool:
+    """Whether the [cx, cy, w, h] px box touches the image's top or bottom edge (its height is
+    then only a lower bound)."""
+    return box[1] - box[3] / 2 <= 1.0 or box[1] + box[3] / 2 >= image_height - 1.0
+
+
+def max_overlap_either(box: np.ndarray, others: np.ndarray) -> float:
+    """Largest intersection of ``box`` with one of ``others`` (M, 4) over the smaller of the two
+    areas: 1 when either lies inside the other (e.g. a person seen past the one in front)."""
+    a = xywh_to_xyxy(box)
+    o = xywh_to_xyxy(others)
+    iw = np.clip(np.minimum(a[2], o[:, 2]) - np.maximum(a[0], o[:, 0]), 0, None)
+    ih = np.clip(np.minimum(a[3], o[:, 3]) - np.maximum(a[1], o[:, 1]), 0, None)
+    small = np.minimum(box[2] * box[3], others[:, 2] * others[:, 3])
+    return float(((iw * ih) / np.maximum(small, 1e-9)).max())
+
+
+def max_cover(box: np.ndarray, others: np.ndarray) -> float:
+    """Largest fraction of ``box``'s area covered by one of ``others`` (M, 4)."""
+    a = xywh_to_xyxy(box)
+    o = xywh_to_xyxy(others)
+    iw = np.clip(np.minimum(a[2], o[:, 2]) - np.maximum(a[0], o[:, 0]), 0, None)
+    ih = np.clip(np.minimum(a[3], o[:, 3]) - np.maximum(a[1], o[:, 1]), 0, None)
+    return float((iw * ih).max() / (box[2] * box[3]))

@@ -41,7 +41,7 @@ def describe_step(policy: Any, info: dict, obs: Any) -> dict:
     """One step's record (see the module doc) from a pipeline policy (`bench.trackers`), the
     ground truth ``info`` and the observation ``obs`` it just processed. Pure: the pipeline's
     state is read, never changed (the descriptor runs again on the frame)."""
-    from algorithms.pipeline import Detections, whole_views
+    from algorithms.perception.stage import Detections, whole_views
     from algorithms.types import iou_matrix
 
     pipe, res = policy.pipe, policy.last

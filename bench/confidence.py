@@ -14,7 +14,7 @@ telling off-target steps from on-target ones (1.0: perfect, 0.5: chance; low val
 box); similarity quantiles of on- and off-target boxes; the fraction of steps at c_t >= 0.99; and
 the appearance range this run suggests for `DCFConfig.sim_low` / `sim_high` (`sim_high` at the
 10th percentile of on-target similarity, `sim_low` so that a box as similar as eta_s has c_t =
-eta_c; see `algorithms.pipeline.SIMILARITY_THRESHOLDS`). Writes `confidence.png` (histograms)
+eta_c; see `algorithms.pipeline_config.SIMILARITY_THRESHOLDS`). Writes `confidence.png` (histograms)
 and `confidence.json` to `--out`; `--json` prints, last,
 ``{"steps", "off_target_fraction", "auc": {"confidence", "psr", "similarity"} (null without off-target steps),
 "similarity_quantiles": {"on": {...}, "off": {...}}, "confident_fraction", "suggested": {"sim_low", "sim_high"}}``.
@@ -31,7 +31,7 @@ from typing import Optional
 
 import numpy as np
 
-from algorithms.pipeline import appearance_sim_low
+from algorithms.pipeline_config import appearance_sim_low
 from bench import pipeline_runs, track
 
 COLUMNS = ("psr", "similarity", "confidence", "on_target")
@@ -79,7 +79,7 @@ def auc(score: np.ndarray, positive: np.ndarray) -> float:
 
 def suggest_range(on_similarity: np.ndarray, eta_s: float, eta_c: float) -> dict[str, float]:
     """sim_high at the 10th percentile of on-target similarity; sim_low from
-    `algorithms.pipeline.appearance_sim_low` (a box as similar as eta_s at c = eta_c)."""
+    `algorithms.pipeline_config.appearance_sim_low` (a box as similar as eta_s at c = eta_c)."""
     hi = float(np.quantile(on_similarity, 0.1))
     return {"sim_low": round(appearance_sim_low(eta_s, eta_c, hi), 3), "sim_high": round(hi, 3)}
 
@@ -125,7 +125,7 @@ def _plot(rows: np.ndarray, path: Path) -> None:
 
 def main(argv: Optional[list[str]] = None) -> int:
     from algorithms.perception.descriptor import HSVStripeDescriptor
-    from algorithms.pipeline import PipelineConfig, calibrated_config
+    from algorithms.pipeline_config import PipelineConfig, calibrated_config
 
     p = argparse.ArgumentParser(prog="oavat bench confidence", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -332,7 +332,8 @@ def evaluate_sequence(seq: Sequence, cfg: EvalConfig, segmenter: Any, progress=N
     """Run the pipeline passively over ``seq`` (blocking; the segmenter dominates the cost)."""
     from algorithms.perception.descriptor import HSVStripeDescriptor
     from algorithms.perception.prototype import AmbiguousTargetError, NoTargetError, build_prototype
-    from algorithms.pipeline import OAVATPipeline, PipelineConfig, calibrated_config
+    from algorithms.pipeline import OAVATPipeline
+    from algorithms.pipeline_config import PipelineConfig, calibrated_config
 
     descriptor = HSVStripeDescriptor()
     # the thresholds the service and the closed-loop benchmark run with for this descriptor

@@ -196,7 +196,7 @@ def run_sync(frames: list[list[bytes]], fps: float, seconds: float, planner=None
     import av
 
     from algorithms.control.follow import FollowController
-    from algorithms.pipeline import TrackingStage
+    from algorithms.tracking.stage import TrackingStage
     from service.config import RcConfig
     from service.rc import to_rc
     from service.video.encoder import TELLO_MTU

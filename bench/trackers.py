@@ -170,7 +170,7 @@ class _Idle:
 class _Fan:
     def reset(self, world, obs, info) -> None:
         from algorithms.perception.segmenter import LabelImageSegmenter
-        from algorithms.pipeline import FanPipeline
+        from algorithms.fan import FanPipeline
         self.pipe = FanPipeline(LabelImageSegmenter())
 
     def act(self, obs, info) -> np.ndarray:
@@ -223,7 +223,8 @@ class _OAVAT:
         from algorithms.perception.prototype import build_prototype
         from algorithms.perception.segmenter import GivenTarget, LabelImageSegmenter
         from algorithms.planning.camera import PinholeCamera
-        from algorithms.pipeline import OAVATPipeline, PipelineConfig, calibrated_config
+        from algorithms.pipeline import OAVATPipeline
+        from algorithms.pipeline_config import PipelineConfig, calibrated_config
         from algorithms.tracking.kalman import KalmanConfig
         from algorithms.types import Candidate, box_from_mask
         from service.sim_drone import reference_with_mask

@@ -21,8 +21,8 @@ import numpy as np
 from algorithms.perception.ema import EMAConfig
 from algorithms.perception.prototype import Prototype, build_prototype
 from algorithms.perception.segmenter import GivenTarget
-from algorithms.pipeline import (Detections as StageDetections, DetectionStage, PipelineConfig, calibrated_config,
-                                 whole_views)
+from algorithms.perception.stage import Detections as StageDetections, DetectionStage, whole_views
+from algorithms.pipeline_config import PipelineConfig, calibrated_config
 from algorithms.types import Candidate
 from protocol import (CandidateMsg, CategoryLabels, Detections, FrameDecoder, Keys, MessageDecoder,
                       PrototypeUpdate, TrackState)

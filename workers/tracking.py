@@ -30,7 +30,9 @@ from typing import Any, Optional
 import numpy as np
 
 from algorithms.perception.prototype import Prototype
-from algorithms.pipeline import Detections as FrameDetections, OAVATPipeline, PipelineConfig, calibrated_config
+from algorithms.perception.stage import Detections as FrameDetections
+from algorithms.pipeline import OAVATPipeline
+from algorithms.pipeline_config import PipelineConfig, calibrated_config
 from algorithms.tracking.kalman import KalmanConfig
 from algorithms.tracking.ortrack import ORTrackConfig, ORTrackTracker
 from algorithms.tracking.state_machine import StateMachineConfig

@@ -13,7 +13,7 @@ Backends
   that moves a colour across a bin edge changes the descriptor a little, not all
   at once (simulator, reference view vs drone views: rank-1 identification 0.947
   with hard bins, 0.985 soft). Its cosine scale differs from DINOv3's: see
-  ``algorithms.pipeline.calibrated_config`` for the thresholds. Each stripe histogram is normalised to sum 1 and square-rooted, so the
+  ``algorithms.pipeline_config.calibrated_config`` for the thresholds. Each stripe histogram is normalised to sum 1 and square-rooted, so the
   cosine of two descriptors is the mean Bhattacharyya coefficient of the stripes,
   in [0, 1]. ~0.15 ms/candidate. The stripes are fractions of the candidate's box even where
   the box runs past the image's top or bottom (a person extended amodally below the image's

@@ -10,7 +10,9 @@ from algo_synth import make_sequence
 from algorithms.perception.descriptor import HSVStripeConfig, HSVStripeDescriptor
 from algorithms.perception.prototype import build_prototype
 from algorithms.perception.segmenter import LabelImageSegmenter
-from algorithms.pipeline import Detections, OAVATPipeline, PipelineConfig, appearance_sim_low, calibrated_config
+from algorithms.perception.stage import Detections
+from algorithms.pipeline import OAVATPipeline
+from algorithms.pipeline_config import PipelineConfig, appearance_sim_low, calibrated_config
 from algorithms.types import Candidate
 
 SEG, DESC = LabelImageSegmenter(), HSVStripeDescriptor()

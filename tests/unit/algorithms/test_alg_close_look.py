@@ -8,7 +8,8 @@ from algorithms.control.close_look import CloseLook, CloseLookConfig, is_close
 from algorithms.perception.descriptor import HSVStripeDescriptor
 from algorithms.perception.prototype import build_prototype
 from algorithms.perception.segmenter import LabelImageSegmenter
-from algorithms.pipeline import OAVATPipeline, PipelineConfig
+from algorithms.pipeline import OAVATPipeline
+from algorithms.pipeline_config import PipelineConfig
 from algorithms.tracking.state_machine import Phase, StateMachineConfig
 
 SIZE = (160, 120)

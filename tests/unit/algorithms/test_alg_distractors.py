@@ -10,7 +10,9 @@ from algorithms.perception.descriptor import HSVStripeDescriptor
 from algorithms.perception.distractors import DistractorConfig, DistractorMemory
 from algorithms.perception.prototype import build_prototype
 from algorithms.perception.segmenter import LabelImageSegmenter
-from algorithms.pipeline import Detections, DetectionStage, OAVATPipeline, PipelineConfig, calibrated_config
+from algorithms.perception.stage import Detections, DetectionStage
+from algorithms.pipeline import OAVATPipeline
+from algorithms.pipeline_config import PipelineConfig, calibrated_config
 from algorithms.tracking.state_machine import Phase
 from algorithms.types import Candidate, box_from_mask
 
@@ -147,7 +149,7 @@ def test_a_look_alike_seen_beside_the_target_is_not_taken_for_it_when_it_hides(e
 
 
 def test_whole_views_are_inside_the_image_and_of_a_plausible_aspect():
-    from algorithms.pipeline import whole_views
+    from algorithms.perception.stage import whole_views
     boxes = np.array([[80.0, 60.0, 20.0, 60.0],    # whole, aspect 0.33
                       [5.0, 60.0, 20.0, 60.0],     # cut by the left border
                       [80.0, 100.0, 20.0, 60.0],   # cut by the bottom (120 px image)

@@ -8,7 +8,9 @@ from algo_synth import make_sequence
 from ortrack_checkout import forgetting_checkouts, write_checkout
 from test_alg_pipeline import DESC, SEG, on_distractor, on_target, proto_of, run
 
-from algorithms.pipeline import OAVATPipeline, PipelineConfig, TrackingStage
+from algorithms.pipeline import OAVATPipeline
+from algorithms.pipeline_config import PipelineConfig
+from algorithms.tracking.stage import TrackingStage
 from algorithms.tracking.ortrack import ORTrackConfig, ORTrackTracker, ORTrackUnavailable
 from algorithms.tracking.state_machine import Phase, StateMachineConfig
 from algorithms.types import iou

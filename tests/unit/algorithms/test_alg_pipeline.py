@@ -10,7 +10,10 @@ from algorithms.perception.descriptor import HSVStripeDescriptor
 from algorithms.perception.ema import EMAConfig
 from algorithms.perception.prototype import Prototype, build_prototype
 from algorithms.perception.segmenter import LabelImageSegmenter
-from algorithms.pipeline import DetectionStage, FanPipeline, OAVATPipeline, PipelineConfig
+from algorithms.fan import FanPipeline
+from algorithms.perception.stage import DetectionStage
+from algorithms.pipeline import OAVATPipeline
+from algorithms.pipeline_config import PipelineConfig
 from algorithms.tracking.kalman import KalmanConfig
 from algorithms.tracking.state_machine import Phase, StateMachineConfig
 from algorithms.types import iou
@@ -172,7 +175,8 @@ def test_detection_stage_alone(occl):
 
 def test_split_tracking_worker_with_appearance_scorer(occl):
     """The tracking stage alone (as in a separate worker), fed the prototype from outside."""
-    from algorithms.pipeline import AppearanceScorer, TrackingStage
+    from algorithms.perception.stage import AppearanceScorer
+    from algorithms.tracking.stage import TrackingStage
     proto = proto_of(occl)
     stage = TrackingStage()
     scorer = AppearanceScorer(DESC)

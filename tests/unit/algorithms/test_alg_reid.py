@@ -10,7 +10,9 @@ from algorithms.perception.descriptor import HSVStripeDescriptor
 from algorithms.perception.ema import EMAConfig, PrototypeUpdater
 from algorithms.perception.prototype import build_prototype
 from algorithms.perception.segmenter import LabelImageSegmenter
-from algorithms.pipeline import OAVATPipeline, PipelineConfig, _max_overlap_either, _scale_ok
+from algorithms.pipeline import OAVATPipeline
+from algorithms.pipeline_config import PipelineConfig
+from algorithms.types import max_overlap_either, scale_ok
 from algorithms.tracking.kalman import ConfidenceKalman
 from algorithms.tracking.sot import DCFTracker
 from algorithms.tracking.state_machine import Phase
@@ -56,13 +58,13 @@ def test_switching_off_leaves_the_tracker_where_it_is(seq):
 
 def test_scale_gate_and_overlap_helpers():
     ref = np.array([50.0, 50.0, 20.0, 60.0])
-    assert _scale_ok(np.array([50, 50, 10, 35.0]), ref, 2.0)
-    assert not _scale_ok(np.array([50, 50, 10, 25.0]), ref, 2.0)      # a fragment: < half the height
-    assert not _scale_ok(np.array([50, 50, 40, 130.0]), ref, 2.0)
-    assert _scale_ok(np.array([50, 50, 10, 5.0]), ref, math.inf)
+    assert scale_ok(np.array([50, 50, 10, 35.0]), ref, 2.0)
+    assert not scale_ok(np.array([50, 50, 10, 25.0]), ref, 2.0)      # a fragment: < half the height
+    assert not scale_ok(np.array([50, 50, 40, 130.0]), ref, 2.0)
+    assert scale_ok(np.array([50, 50, 10, 5.0]), ref, math.inf)
     small_inside = np.array([[52.0, 50.0, 6.0, 20.0]])
-    assert _max_overlap_either(ref, small_inside) == pytest.approx(1.0)
-    assert _max_overlap_either(ref, np.array([[150.0, 50.0, 20.0, 60.0]])) == 0.0
+    assert max_overlap_either(ref, small_inside) == pytest.approx(1.0)
+    assert max_overlap_either(ref, np.array([[150.0, 50.0, 20.0, 60.0]])) == 0.0
 
 
 def test_config_validation_of_the_new_fields():

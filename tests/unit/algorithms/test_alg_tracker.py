@@ -148,7 +148,7 @@ def test_calibrated_appearance_range_separates_a_look_alike_and_widens_the_kalma
     quartiles): the generic 0.5..0.85 range gives all c = 1, the calibrated one (`calibrated_config`)
     does not, and the confidence-aware Kalman filter then trusts the look-alike's box less."""
     from algorithms.perception.descriptor import HSVStripeDescriptor
-    from algorithms.pipeline import PipelineConfig, calibrated_config
+    from algorithms.pipeline_config import PipelineConfig, calibrated_config
     from algorithms.tracking.kalman import ConfidenceKalman
 
     seq = occluded_seq

@@ -91,7 +91,7 @@ def test_tracking_publishes_the_world_frame_prediction_while_the_target_is_hidde
     from protocol import VelocityCommand
     d = DetectionLogic("sim", "hsv").bind(KEYS)
     _, _, outs = d.on_query("target", _cutout(), 0.0)
-    from algorithms.pipeline import PipelineConfig
+    from algorithms.pipeline_config import PipelineConfig
     t = TrackingLogic(PipelineConfig(camera_hfov_deg=70.2)).bind(KEYS)   # the worker CLI's default
     t.on_event("prototype", outs[0][1], 0.0)
     for seq in range(1, 13):            # the red person walks right, seen by a hovering drone
@@ -119,7 +119,7 @@ def test_tracking_dead_reckons_on_the_motion_the_vehicle_reports_not_the_command
     from protocol import VelocityCommand
     d = DetectionLogic("sim", "hsv").bind(KEYS)
     _, _, outs = d.on_query("target", _cutout(), 0.0)
-    from algorithms.pipeline import PipelineConfig
+    from algorithms.pipeline_config import PipelineConfig
     t = TrackingLogic(PipelineConfig(camera_hfov_deg=70.2)).bind(KEYS)
     t.on_event("prototype", outs[0][1], 0.0)
     for seq in range(1, 13):
