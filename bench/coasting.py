@@ -41,7 +41,7 @@ import numpy as np
 
 from algorithms.tracking.obstacle_coast import IsFree, slide_path
 from bench import pipeline_runs, track
-from bench.trackers import odometry_in_world, rotation
+from bench.diagnoses import odometry_in_world, rotation
 
 # frame_*: world = R(frame_yaw) @ odometry + (frame_x, frame_y) at that step (`odometry_in_world`)
 COLUMNS = ("stamp", "visible", "truth_x", "truth_y", "x", "y", "vx", "vy", "frame_yaw", "frame_x", "frame_y")

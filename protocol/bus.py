@@ -15,7 +15,7 @@ import json
 import socket
 import time
 from dataclasses import dataclass, field
-from typing import Optional, Sequence
+from typing import Optional
 
 import zenoh
 

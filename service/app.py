@@ -25,7 +25,6 @@ from pathlib import Path
 from typing import Any, Callable, Optional
 
 import cv2
-import msgspec
 import numpy as np
 import zenoh
 

@@ -23,7 +23,6 @@ from algorithms.perception.prototype import Prototype, build_prototype
 from algorithms.perception.segmenter import GivenTarget
 from algorithms.perception.stage import Detections as StageDetections, DetectionStage, whole_views
 from algorithms.pipeline_config import PipelineConfig, calibrated_config
-from algorithms.types import Candidate
 from protocol import (CandidateMsg, CategoryLabels, Detections, FrameDecoder, Keys, MessageDecoder,
                       PrototypeUpdate, TrackState)
 from workers.components import decode_reference, make_descriptor, make_segmenter

@@ -33,7 +33,6 @@ from algorithms.perception.prototype import Prototype
 from algorithms.perception.stage import Detections as FrameDetections
 from algorithms.pipeline import OAVATPipeline
 from algorithms.pipeline_config import PipelineConfig, calibrated_config
-from algorithms.tracking.kalman import KalmanConfig
 from algorithms.tracking.ortrack import ORTrackConfig, ORTrackTracker
 from algorithms.tracking.state_machine import StateMachineConfig
 from algorithms.types import Candidate

@@ -8,7 +8,7 @@ from protocol.bus import BusConfig, open_session
 
 
 def test_pubsub_liveliness_and_queryable(loopback_endpoint):
-    keys = Keys = p.Keys("test")
+    keys = p.Keys("test")
     a = open_session(BusConfig(listen=(loopback_endpoint,)))
     b = open_session(BusConfig(connect=(loopback_endpoint,)))
     try:

@@ -16,7 +16,7 @@ import msgspec
 import pytest
 from asyncwait import wait_for
 
-from protocol import Keys, OperatorRequest, encode
+from protocol import encode
 from protocol.auth import make_request
 from protocol.bus import BusConfig, free_tcp_port, open_session
 from service.config import load_config

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from sim import IdlePolicy, OraclePolicy, TrackingWorld, WorldConfig, aggregate
-from sim.segmenter import mask_box
 
 
 @pytest.fixture(scope="module")

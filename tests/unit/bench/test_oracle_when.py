@@ -1,4 +1,4 @@
-"""The hand-over diagnoses (bench/trackers.py `_OAVATOracleWhen`): the pipeline runs every step,
+"""The hand-over diagnoses (bench/diagnoses.py `_OAVATOracleWhen`): the pipeline runs every step,
 and on the steps its trigger picks a guide's command is returned instead of the pipeline's."""
 from __future__ import annotations
 
@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from bench.trackers import TRACKERS, _OAVATOracleWhen, make_tracker
+from bench.diagnoses import _OAVATOracleWhen
+from bench.trackers import TRACKERS, make_tracker
 from sim import OraclePolicy, TrackingWorld, WorldConfig
 
 

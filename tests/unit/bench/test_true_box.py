@@ -7,7 +7,8 @@ import pytest
 
 from algorithms.planning.planner import Path
 from algorithms.planning.recovery import PlanSchedule, RecoveryController
-from bench.trackers import TRACKERS, _TrueBoxHook, make_tracker
+from bench.policies import _TrueBoxHook
+from bench.trackers import TRACKERS, make_tracker
 
 
 class _Recording:

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from protocol.auth import RequestVerifier, make_request
-from service.config import MergeConfig, RcConfig, SourceConfig, load_config
+from service.config import RcConfig, SourceConfig, load_config
 from service.rc import to_rc
 
 

@@ -6,7 +6,7 @@ import pytest
 from algorithms.planning.planner import StraightLinePlanner
 from algorithms.planning.recovery import PlanSchedule
 from algorithms.types import scale_box_size
-from protocol import CandidateMsg, CategoryLabels, Detections, FrameHeader, Keys, TrackState
+from protocol import CategoryLabels, FrameHeader, Keys, TrackState
 from workers.detection import DetectionLogic
 from workers.planner import PlannerLogic
 from workers.tracking import TrackingLogic
