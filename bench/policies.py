@@ -69,7 +69,7 @@ class _OAVAT:
                  distractors: bool = True,
                  measured_motion: bool = True, scan_pursuit: bool = True, direct_when_clear: bool = False,
                  guidance: Optional["GuidanceConfig"] = None, close_look: bool = False,
-                 trail: bool = False, wide_box_range: str = "height", peek: bool = False,
+                 trail: bool = False, wide_box_range: str = "height", peek: bool = True,
                  descriptor: Optional[dict] = None, overrides: Optional[dict] = None) -> None:
         self.descriptor = descriptor   # HSVStripeConfig fields (None: the default descriptor)
         self.overrides = overrides or {}   # top-level PipelineConfig fields set over the calibrated default

@@ -6,7 +6,8 @@ truth) and `bench.diagnoses` (the pipeline with a part replaced by the truth).
     idle             does nothing (shows the metric is not trivial)
     fan              category-level detection + PID, Follow-Anything style (no instance identity)
     oavat            the full pipeline: augmented prototype, gated EMA, confidence-aware Kalman
-                     (image box + world-frame coasting), diffusion planner (the medoid of the
+                     (image box + world-frame coasting), the peek's slide while the target is
+                     partly hidden (since session 38), diffusion planner (the medoid of the
                      draws its free-space critic predicts clear) on every plan tick
     oavat-no-aug     prototype from the reference alone (no flips)
     oavat-no-ema     no online prototype enhancement
@@ -43,7 +44,8 @@ truth) and `bench.diagnoses` (the pipeline with a part replaced by the truth).
                      (algorithms/control/trail.py; off by default)
     oracle-trail     the oracle with the same trail following, on the ground-truth positions
     oavat-peek       TRACK / PREDICT: while the target is partly or wholly hidden, slide sideways
-                     away from the side it walked behind (algorithms/control/peek.py; off by default)
+                     away from the side it walked behind (algorithms/control/peek.py; on by default
+                     since session 38, so the same as oavat); oavat-no-peek the pipeline without it
     oracle-peek      the oracle with the same slide, on the ground truth's visibility and motion
     oavat-bearing    a too-wide box whose height restored from its width is more than 1.6 x off the
                      world-frame prediction's (a fragment, two people merged) corrects the filter's
@@ -135,8 +137,12 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
     "oavat-trail": ("TRACK / PREDICT keep to the target's own path, follow distance behind it",
                     lambda: _OAVAT(trail=True)),
     "oracle-trail": ("steers on ground truth, keeping to the target's own path", _OracleTrail),
-    "oavat-peek": ("TRACK / PREDICT slide away from the side the target walked behind while it is hidden",
-                   lambda: _OAVAT(peek=True)),
+    "oavat-peek": ("TRACK / PREDICT slide away from the side the target walked behind while it is hidden "
+                   "(the default since session 38: the same as oavat)", lambda: _OAVAT(peek=True)),
+    "oavat-no-peek": ("without the peek's slide (the default before session 38)", lambda: _OAVAT(peek=False)),
+    "oavat-pid-peek": ("oavat-peek without the planner (PID only)", lambda: _OAVAT(planner=None, peek=True)),
+    "oavat-nobox-peek": ("oavat-peek with the planner trained without the box condition",
+                         lambda: _OAVAT(planner="nobox", peek=True)),
     "oracle-peek": ("steers on ground truth, sliding away from the side the target walked behind", _OraclePeek),
     "oavat-bearing": ("a too-wide box off the prediction's size corrects the world-frame bearing only",
                       lambda: _OAVAT(wide_box_range="bearing")),

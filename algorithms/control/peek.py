@@ -10,9 +10,12 @@ side it walks toward. "Hidden" is the target's instance box narrower or shorter 
 ``max_visible`` x the box the filter expects (``partly_hidden``), no instance under the tracker,
 or the target lost (PREDICT).
 
-Measured (session 33, algorithms/README.md, thirty-third round): on ground truth it is worth a
-lot (``--tracker oracle-peek``), but the pipeline with it (``--tracker oavat-peek``) did not gain,
-so it is off by default. Cues read from the mask alone (which side of the silhouette an edge
+Measured (algorithms/README.md, thirty-third and thirty-eighth rounds): on ground truth it is worth
+a lot (``--tracker oracle-peek``: 180 of 180 distractor episodes against the oracle's 161). The
+pipeline with it gained nothing on two distractor seed sets in session 33 and was left off; at
+session 38's pipeline it scores 156 of 180 on the distractor maps against 151 without it and 204
+of 270 on the occlusion maps against 156, so it is on by default (``--tracker oavat-no-peek`` is
+the pipeline without it). Cues read from the mask alone (which side of the silhouette an edge
 cuts; the mask's centroid against the expected box) agreed with the truth on 25 % and 7 % of the
 frames where a side was hidden, and were dropped. Pure, microseconds per call.
 """
@@ -29,7 +32,7 @@ __all__ = ["PeekConfig", "PeekController", "partly_hidden", "cross_speed", "hidd
 
 @dataclass(frozen=True)
 class PeekConfig:
-    enabled: bool = False          # off by default (algorithms/README.md, thirty-third round)
+    enabled: bool = True           # on by default since session 38 (algorithms/README.md, thirty-eighth round)
     speed_mps: float = 1.0         # lateral speed while the target is hidden on one side (m/s)
     min_cross_mps: float = 0.2     # slower across the line of sight than this: no side, no slide
     max_visible: float = 0.8       # an instance box narrower or shorter than this x the expected one is partly hidden

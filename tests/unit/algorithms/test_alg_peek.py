@@ -62,8 +62,9 @@ def test_slides_away_from_the_hidden_side_and_remembers_it_for_memory_s() -> Non
     assert peek.update(None, 0.1) == 0.0
 
 
-def test_off_by_default() -> None:
-    assert PeekController().update(-1, 0.1) == 0.0
+def test_disabled_slides_never_and_on_is_the_default() -> None:
+    assert PeekController(PeekConfig(enabled=False)).update(-1, 0.1) == 0.0
+    assert PeekConfig().enabled   # on by default since session 38
 
 
 @pytest.mark.parametrize("kw", [{"speed_mps": -1.0}, {"memory_s": -0.1}, {"min_cross_mps": -1.0},

@@ -468,9 +468,11 @@ def test_the_scan_can_swing_the_direct_pursuit_too(occl):
 def test_trail_following_adds_the_lateral_speed_toward_the_target_path(occl, enabled):
     """With world-frame coasting, TRACK / PREDICT fly sideways toward the point of the target's own
     path the follow distance behind it (algorithms/control/trail.py); off, the lateral speed is 0."""
+    from algorithms.control.peek import PeekConfig
     from algorithms.control.trail import TrailConfig
 
-    cfg = PipelineConfig(camera_hfov_deg=70.2, trail=TrailConfig(enabled=enabled))
+    # the peek's slide (on by default) off, so that the lateral speed is the trail's alone
+    cfg = PipelineConfig(camera_hfov_deg=70.2, trail=TrailConfig(enabled=enabled), peek=PeekConfig(enabled=False))
     p = OAVATPipeline(cfg, proto_of(occl), SEG, DESC)
     sideways = []   # (aim's body y m, + = left; the command's v_lateral, + = right) at the command's pose
     orig = p._act

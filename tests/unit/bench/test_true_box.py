@@ -75,17 +75,19 @@ def test_guidance_is_off_by_default_and_a_named_configuration():
         assert pol._planner_factory(0.1).planner.guidance == GuidanceConfig(step_m2=0.15, iterations=2)
 
 
-@pytest.mark.parametrize("name, part", [("oavat-close-look", "close_look"), ("oavat-peek", "peek")])
-def test_an_off_by_default_behaviour_is_a_named_configuration(name, part):
+@pytest.mark.parametrize("off, on, part", [("oavat-pid", "oavat-close-look", "close_look"),
+                                           ("oavat-no-peek", "oavat-peek", "peek")])
+def test_a_switchable_behaviour_has_named_configurations_with_and_without_it(off, on, part):
     from bench.track import run_episode
     seen = {}
 
     def on_step(policy, info, obs):
         seen[getattr(policy, part)] = getattr(policy.pipe.config, part).enabled
 
-    for tracker in ("oavat-pid", name):
+    for tracker in (off, on):
         run_episode(tracker, "parking_lot", 0, 1000, 2, on_step=on_step)
     assert seen == {False: False, True: True}
+    assert make_tracker("oavat").peek and not make_tracker("oavat").close_look   # the defaults
 
 
 def test_the_world_tuned_planners_are_named_configurations_with_their_own_checkpoints():
