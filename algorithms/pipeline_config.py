@@ -157,7 +157,8 @@ class PipelineConfig:
     # (algorithms/control/trail.py)
     trail: TrailConfig = field(default_factory=TrailConfig)
     # TRACK / PREDICT: while the target is partly or wholly hidden, slide sideways away from the
-    # side it walked behind (algorithms/control/peek.py; off by default)
+    # side it walked behind (algorithms/control/peek.py; on by default since session 38: occlusion
+    # maps 204 of 270 against 156 without it, distractor maps 156 of 180 against 151)
     peek: PeekConfig = field(default_factory=PeekConfig)
 
     def __post_init__(self) -> None:

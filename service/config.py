@@ -116,6 +116,10 @@ class WorkersConfig:
     ortrack_weights: str = ""  # ... its checkpoint ("" = the checkout's own default place)
     planner_checkpoint: str = ""  # "" = the shipped checkpoint; "straight" = straight-line baseline
     planner_ddim_steps: int = 0  # DDIM steps per plan; 0 = the checkpoint's own (latency ~ steps)
+    # while the target is partly hidden, slide sideways (1 m/s) away from the side it walked behind
+    # (algorithms/control/peek.py); the slide has no obstacle sensing of its own: false where there
+    # is no room beside the line of sight
+    peek: bool = True
 
     def __post_init__(self) -> None:
         for w in self.enabled:

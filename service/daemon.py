@@ -49,7 +49,7 @@ def worker_commands(cfg: ServiceConfig, segmenter: str) -> dict[str, list[str]]:
         # the tracking worker describes the tracker's box with the detection worker's descriptor
         "detection": ["--segmenter", segmenter] + (["--segmenter-weights", w.segmenter_weights]
                                                    if w.segmenter_weights else []) + descriptor,
-        "tracking": descriptor + tracker,
+        "tracking": descriptor + tracker + ([] if w.peek else ["--no-peek"]),
         "planner": (["--checkpoint", w.planner_checkpoint] if w.planner_checkpoint else [])
         + (["--ddim-steps", str(w.planner_ddim_steps)] if w.planner_ddim_steps else []),
     }

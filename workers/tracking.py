@@ -165,6 +165,9 @@ def _args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ortrack-project", default="", help="--tracker ortrack: the checkout's root")
     p.add_argument("--ortrack-model", default="deit_tiny_patch16_224", help="experiments/ortrack/<model>.yaml")
     p.add_argument("--ortrack-weights", default="", help="ORTrack checkpoint (default: the checkout's own place)")
+    p.add_argument("--no-peek", dest="peek", action="store_false",
+                   help="no sideways slide away from the side a partly hidden target walked behind "
+                        "(algorithms/control/peek.py; on by default)")
     p.add_argument("--camera-hfov-deg", type=float, default=70.2,
                    help="horizontal FOV for the ego-motion compensation and the world-frame coasting "
                         "(Tello 70.2; 0 = both off)")
@@ -177,6 +180,7 @@ def _make(args: argparse.Namespace) -> TrackingLogic:
                                                                checkpoint=args.ortrack_weights))
     cfg = dataclasses.replace(base, eta_c=args.eta_c, camera_hfov_deg=args.camera_hfov_deg,
                               kalman=dataclasses.replace(base.kalman, mode=args.kalman),
+                              peek=dataclasses.replace(base.peek, enabled=args.peek),
                               state=StateMachineConfig(plan_after=args.plan_after, give_up_after=args.give_up_after))
     if isinstance(cfg.tracker, ORTrackConfig):
         ORTrackTracker(cfg.tracker)  # loads the checkout and its weights once now: fail at start, clearly

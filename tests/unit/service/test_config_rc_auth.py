@@ -106,3 +106,17 @@ def test_the_documented_example_config_loads():
     example = Path(__file__).resolve().parents[3] / "deploy" / "oavat.example.toml"
     cfg = load_config(example, env={"OAVAT_CONFIG": str(example)})   # as the systemd unit runs it
     assert cfg.workers.tracker == "dcf" and cfg.merge.hover_after_no_video_s < cfg.merge.land_after_no_video_s
+
+
+def test_the_peek_switch_reaches_the_tracking_worker():
+    import argparse
+
+    from service.daemon import worker_commands
+    from workers.tracking import _args
+
+    assert "--no-peek" not in worker_commands(load_config(env={}), "ssd")["tracking"]   # on by default
+    argv = worker_commands(load_config(env={"OAVAT_WORKERS__PEEK": "false"}), "ssd")["tracking"]
+    assert "--no-peek" in argv
+    p = argparse.ArgumentParser()
+    _args(p)
+    assert p.parse_args([]).peek and not p.parse_args(["--no-peek"]).peek
