@@ -10,11 +10,11 @@ from typing import Any
 
 import numpy as np
 
-from bench.oracles import _OraclePeek, _true_trail_lateral
-from bench.policies import _OAVAT
+from bench.oracles import OraclePeek, true_trail_lateral
+from bench.policies import PipelinePolicy
 
 
-class _OAVATTrueTrail(_OAVAT):
+class PipelineTrueTrail(PipelinePolicy):
     """The full pipeline, its lateral speed in TRACK / PREDICT (world-frame filter initialised, as
     `PipelineConfig.trail` does it) replaced by the trail's on the ground-truth target positions
     and drone pose; its own trail stays off."""
@@ -27,14 +27,14 @@ class _OAVATTrueTrail(_OAVAT):
     def act(self, obs, info) -> np.ndarray:
         from algorithms.tracking.state_machine import Phase
         a = np.array(super().act(obs, info), dtype=np.float64)
-        lateral = _true_trail_lateral(self.true_trail, info)   # crumbs every step, like oracle-trail
+        lateral = true_trail_lateral(self.true_trail, info)   # crumbs every step, like oracle-trail
         ground = self.pipe.ground
         if self.pipe.state.phase in (Phase.TRACK, Phase.PREDICT) and ground is not None and ground.initialized:
             a[1] = lateral
         return a
 
 
-class _OAVATOracleWhen(_OAVAT):
+class PipelineGuidedWhen(PipelinePolicy):
     """Diagnosis: the full pipeline runs every step (its state goes on from what is flown), but on
     the steps ``when`` picks a guide flies instead (algorithms/README.md, thirty-fourth round).
 
@@ -45,7 +45,7 @@ class _OAVATOracleWhen(_OAVAT):
     ``LONG_HIDDEN_STEPS`` steps or more); "onset" (hidden, not yet long); "lost" (the pipeline is
     not in TRACK); "cue" (the pipeline's own judgement of the onset: PREDICT, or TRACK with the
     peek's partly-hidden box test, `OAVATPipeline.peek_hidden`; its peek runs at speed 0 so
-    that it judges without sliding). ``guide``: "truth" (the oracle-peek, `_OraclePeek`) or
+    that it judges without sliding). ``guide``: "truth" (the oracle-peek, `OraclePeek`) or
     "filter" (the same control law on the pipeline's world-frame filter: P on its range and
     bearing, the peek's side from its velocity, the pipeline's altitude command); and that law
     with some of its inputs from the ground truth instead (thirty-fifth round; `LAW_INPUTS`:
@@ -72,7 +72,7 @@ class _OAVATOracleWhen(_OAVAT):
     def reset(self, world, obs, info) -> None:
         from algorithms.control.peek import PeekConfig, PeekController
         super().reset(world, obs, info)
-        self.oracle = _OraclePeek()
+        self.oracle = OraclePeek()
         self.oracle.reset(world, obs, info)
         self.filter_peek = PeekController(PeekConfig(enabled=True))
         self._dt = float(world.config.dt)
@@ -154,7 +154,7 @@ def odometry_in_world(drone_pose: Any, odometry: Any) -> tuple[float, np.ndarray
     return yaw, offset
 
 
-class _OAVATMapSlide(_OAVAT):
+class PipelineMapSlide(PipelinePolicy):
     """Diagnosis: the full pipeline, its world-frame filter's coasting (every step outside TRACK)
     turned along the simulator's true obstacles, grown as for the walkers' own paths, instead of
     running into them (`algorithms.tracking.obstacle_coast.slide_step`): what a map of the

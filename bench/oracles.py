@@ -9,7 +9,7 @@ from typing import Optional
 import numpy as np
 
 
-class _Oracle:
+class GroundTruthOracle:
     def __init__(self) -> None:
         from sim import OraclePolicy
         self.policy = OraclePolicy()
@@ -21,7 +21,7 @@ class _Oracle:
         return self.policy.act(obs, info)
 
 
-class _OracleTrail(_Oracle):
+class OracleTrail(GroundTruthOracle):
     """The oracle's forward / vertical / yaw commands, with the lateral speed of
     `algorithms.control.trail` on the ground-truth target positions and drone pose."""
 
@@ -31,11 +31,11 @@ class _OracleTrail(_Oracle):
 
     def act(self, obs, info) -> np.ndarray:
         a = self.policy.act(obs, info)
-        a[1] = _true_trail_lateral(self.trail, info)
+        a[1] = true_trail_lateral(self.trail, info)
         return a
 
 
-class _OraclePeek(_Oracle):
+class OraclePeek(GroundTruthOracle):
     """The oracle's forward / vertical / yaw commands, with the lateral speed of
     `algorithms.control.peek` on the ground truth: hidden is a visible fraction under the peek's
     ``max_visible``, the side from the target's true motion across the line of sight."""
@@ -61,7 +61,7 @@ class _OraclePeek(_Oracle):
         return a
 
 
-def _true_trail_lateral(trail, info: dict) -> float:
+def true_trail_lateral(trail, info: dict) -> float:
     """Add the ground-truth target position to ``trail`` (a `TrailFollower`); its lateral speed
     (m/s, + = right) at the true drone pose."""
     from algorithms.tracking.ground import Odometry

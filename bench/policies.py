@@ -1,6 +1,6 @@
 """The policies `oavat bench track` flies (see `bench.trackers` for their names): the OA-VAT
-pipeline with its ablation switches (`_OAVAT`), the category-level baseline (`_Fan`), a policy
-that does nothing (`_Idle`), and what they share (`Unavailable`, `planner_checkpoint`).
+pipeline with its ablation switches (`PipelinePolicy`), the category-level baseline (`FanPolicy`), a policy
+that does nothing (`IdlePolicy`), and what they share (`Unavailable`, `planner_checkpoint`).
 
 Each policy: ``reset(world, obs, info)``, then ``act(obs, info) -> action (4,)``; blocking, one
 pipeline step per call. The pipelines read ``info["flown"]`` (the drone's measured motion) and,
@@ -32,7 +32,7 @@ class TrackerPolicy(Protocol):
     def act(self, obs: Any, info: dict) -> np.ndarray: ...
 
 
-class _Idle:
+class IdlePolicy:
     def reset(self, world, obs, info) -> None:
         pass
 
@@ -40,7 +40,7 @@ class _Idle:
         return np.zeros(4)
 
 
-class _Fan:
+class FanPolicy:
     def reset(self, world, obs, info) -> None:
         from algorithms.perception.segmenter import LabelImageSegmenter
         from algorithms.fan import FanPipeline
@@ -61,7 +61,7 @@ def planner_checkpoint(variant: str) -> Path:
     return path
 
 
-class _OAVAT:
+class PipelinePolicy:
     """The pipeline with ablation switches; `planner` is None (PID only) or a checkpoint variant."""
 
     def __init__(self, augment: bool = True, ema: str = "ema", kalman: str = "confidence",
@@ -116,7 +116,7 @@ class _OAVAT:
                                   wide_box_range=self.wide_box_range)
         cfg = dataclasses.replace(cfg, **self.overrides)
         self.hook = self._planner_factory(world.config.dt) if self._planner_factory else None
-        planner = _TrueBoxHook(self.hook) if self.true_box else self.hook
+        planner = TrueBoxHook(self.hook) if self.true_box else self.hook
         self.pipe = OAVATPipeline(cfg, proto, LabelImageSegmenter(), desc, planner=planner)
 
     def act(self, obs, info) -> np.ndarray:
@@ -131,12 +131,12 @@ class _OAVAT:
         return self.last.action
 
 
-def _guidance():
+def default_guidance():
     from algorithms.planning.planner import GuidanceConfig
     return GuidanceConfig(step_m2=0.15, iterations=2)
 
 
-class _TrueBoxHook:
+class TrueBoxHook:
     """The recovery hook with its box condition replaced by ``truth`` (the ground-truth amodal box,
     normalised; None: the pipeline's plan box). The faced point keeps the pipeline's prediction."""
 

@@ -1,4 +1,4 @@
-"""The hand-over diagnoses (bench/diagnoses.py `_OAVATOracleWhen`): the pipeline runs every step,
+"""The hand-over diagnoses (bench/diagnoses.py `PipelineGuidedWhen`): the pipeline runs every step,
 and on the steps its trigger picks a guide's command is returned instead of the pipeline's."""
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from bench.diagnoses import _OAVATOracleWhen
+from bench.diagnoses import PipelineGuidedWhen
 from bench.trackers import TRACKERS, make_tracker
 from sim import OraclePolicy, TrackingWorld, WorldConfig
 
@@ -45,10 +45,10 @@ def _is_the_oracles(a, obs, info):
 def test_long_and_onset_split_the_hidden_steps_at_a_second_out_of_sight(world, name, early):
     """The long trigger takes over after LONG_HIDDEN_STEPS out of sight, the onset one up to then."""
     policy, obs, info = _start(world, name)
-    for k in range(1, _OAVATOracleWhen.LONG_HIDDEN_STEPS + 1):
+    for k in range(1, PipelineGuidedWhen.LONG_HIDDEN_STEPS + 1):
         gone = dict(info, visible_fraction=0.1)
         a = policy.act(obs, gone)
-        oracle_now = early if k < _OAVATOracleWhen.LONG_HIDDEN_STEPS else not early
+        oracle_now = early if k < PipelineGuidedWhen.LONG_HIDDEN_STEPS else not early
         if oracle_now:
             assert _is_the_oracles(a, obs, gone), f"step {k}"
         else:
@@ -107,7 +107,7 @@ def test_the_filter_guide_steers_the_same_law_on_the_pipelines_own_estimate(worl
 def test_the_law_takes_each_input_from_its_named_source(world, name, guide):
     from algorithms.control.peek import PeekConfig, cross_speed, hidden_side_from_motion
     law = OraclePolicy()
-    range_from, bearing_from, side_from = _OAVATOracleWhen.LAW_INPUTS[guide]
+    range_from, bearing_from, side_from = PipelineGuidedWhen.LAW_INPUTS[guide]
     policy, obs, info = _start(world, name)
     for _ in range(3):
         a = policy.act(obs, dict(info, visible_fraction=1.0))
@@ -171,9 +171,9 @@ def test_bad_triggers_and_guides_are_named():
             "oavat-filter-true-side", "oavat-truth-filter-side", "oavat-true-bearing", "oavat-true-range",
             "oavat-map-slide", "oavat-oracle-partly", "oavat-oracle-out"} <= set(TRACKERS)
     with pytest.raises(ValueError, match="when"):
-        _OAVATOracleWhen("sometimes")
+        PipelineGuidedWhen("sometimes")
     with pytest.raises(ValueError, match="guide"):
-        _OAVATOracleWhen("hidden", "map")
+        PipelineGuidedWhen("hidden", "map")
 
 
 def test_the_cue_is_the_onset_only_and_keeps_its_judgement_on_frames_without_detection(world):

@@ -7,7 +7,7 @@ import pytest
 
 from algorithms.planning.planner import Path
 from algorithms.planning.recovery import PlanSchedule, RecoveryController
-from bench.policies import _TrueBoxHook
+from bench.policies import TrueBoxHook
 from bench.trackers import TRACKERS, make_tracker
 
 
@@ -24,7 +24,7 @@ def test_the_true_box_replaces_the_plan_box_and_the_faced_point_stays():
     planner = _Recording()
     inner = RecoveryController(planner, dt=0.1, schedule=PlanSchedule(replan_every=2, max_plans=3),
                                direct_when_clear=False)
-    hook = _TrueBoxHook(inner)
+    hook = TrueBoxHook(inner)
     img = np.zeros((120, 160, 3), np.uint8)
     predicted, plan_box, truth = (np.array([0.8, 0.55, 0.15, 0.5]), np.array([0.6, 0.55, 0.15, 0.5]),
                                   np.array([0.2, 0.5, 0.1, 0.4]))
