@@ -45,7 +45,8 @@ truth) and `bench.diagnoses` (the pipeline with a part replaced by the truth).
     oracle-trail     the oracle with the same trail following, on the ground-truth positions
     oavat-peek       TRACK / PREDICT: while the target is partly or wholly hidden, slide sideways
                      away from the side it walked behind (algorithms/control/peek.py; on by default
-                     since session 38, so the same as oavat); oavat-no-peek the pipeline without it
+                     since session 38, so the same as oavat); oavat-no-peek the pipeline without it,
+                     oavat-nobox-no-peek and oavat-pid-no-peek its no-box and PID-only ablations
     oracle-peek      the oracle with the same slide, on the ground truth's visibility and motion
     oavat-bearing    a too-wide box whose height restored from its width is more than 1.6 x off the
                      world-frame prediction's (a fragment, two people merged) corrects the filter's
@@ -140,6 +141,10 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
     "oavat-peek": ("TRACK / PREDICT slide away from the side the target walked behind while it is hidden "
                    "(the default since session 38: the same as oavat)", lambda: PipelinePolicy(peek=True)),
     "oavat-no-peek": ("without the peek's slide (the default before session 38)", lambda: PipelinePolicy(peek=False)),
+    "oavat-nobox-no-peek": ("the no-box planner without the peek's slide (issue 5's ablation before session 38)",
+                            lambda: PipelinePolicy(planner="nobox", peek=False)),
+    "oavat-pid-no-peek": ("PID only without the peek's slide (issue 5's baseline before session 38)",
+                          lambda: PipelinePolicy(planner=None, peek=False)),
     "oracle-peek": ("steers on ground truth, sliding away from the side the target walked behind", OraclePeek),
     "oavat-bearing": ("a too-wide box off the prediction's size corrects the world-frame bearing only",
                       lambda: PipelinePolicy(wide_box_range="bearing")),
