@@ -96,7 +96,6 @@ class StepResult:
     #                                     plan_box_scale), else None
 
 
-
 @dataclass
 class _Frame:
     """What one :meth:`OAVATPipeline.step` works on (the first block, set by ``_begin``) and
