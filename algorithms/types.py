@@ -196,21 +196,22 @@ def cut_top_or_bottom(box: np.ndarray, image_height: int) -> bool:
     return box[1] - box[3] / 2 <= 1.0 or box[1] + box[3] / 2 >= image_height - 1.0
 
 
-def max_overlap_either(box: np.ndarray, others: np.ndarray) -> float:
-    """Largest intersection of ``box`` with one of ``others`` (M, 4) over the smaller of the two
-    areas: 1 when either lies inside the other (e.g. a person seen past the one in front)."""
+def _intersection_areas(box: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """(M,) px^2: the intersection of the [cx, cy, w, h] ``box`` with each of ``others`` (M, 4)."""
     a = xywh_to_xyxy(box)
     o = xywh_to_xyxy(others)
     iw = np.clip(np.minimum(a[2], o[:, 2]) - np.maximum(a[0], o[:, 0]), 0, None)
     ih = np.clip(np.minimum(a[3], o[:, 3]) - np.maximum(a[1], o[:, 1]), 0, None)
+    return iw * ih
+
+
+def max_overlap_either(box: np.ndarray, others: np.ndarray) -> float:
+    """Largest intersection of ``box`` with one of ``others`` (M, 4) over the smaller of the two
+    areas: 1 when either lies inside the other (e.g. a person seen past the one in front)."""
     small = np.minimum(box[2] * box[3], others[:, 2] * others[:, 3])
-    return float(((iw * ih) / np.maximum(small, 1e-9)).max())
+    return float((_intersection_areas(box, others) / np.maximum(small, 1e-9)).max())
 
 
 def max_cover(box: np.ndarray, others: np.ndarray) -> float:
     """Largest fraction of ``box``'s area covered by one of ``others`` (M, 4)."""
-    a = xywh_to_xyxy(box)
-    o = xywh_to_xyxy(others)
-    iw = np.clip(np.minimum(a[2], o[:, 2]) - np.maximum(a[0], o[:, 0]), 0, None)
-    ih = np.clip(np.minimum(a[3], o[:, 3]) - np.maximum(a[1], o[:, 1]), 0, None)
-    return float((iw * ih).max() / (box[2] * box[3]))
+    return float(_intersection_areas(box, others).max() / (box[2] * box[3]))

@@ -81,9 +81,10 @@ from __future__ import annotations
 
 from typing import Callable
 
-from bench.diagnoses import PipelineMapSlide, PipelineGuidedWhen, PipelineTrueTrail
+from bench.diagnoses import PipelineGuidedWhen, PipelineMapSlide, PipelineTrueTrail
 from bench.oracles import GroundTruthOracle, OraclePeek, OracleTrail
-from bench.policies import PLANNER_WEIGHTS, TrackerPolicy, Unavailable, FanPolicy, default_guidance, IdlePolicy, PipelinePolicy, planner_checkpoint
+from bench.policies import (PLANNER_WEIGHTS, FanPolicy, IdlePolicy, PipelinePolicy, TrackerPolicy, Unavailable,
+                            default_guidance, planner_checkpoint)
 
 __all__ = ["TRACKERS", "TrackerPolicy", "Unavailable", "make_tracker", "planner_checkpoint", "PLANNER_WEIGHTS",
            "require_pipeline_tracker"]
