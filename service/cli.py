@@ -19,6 +19,7 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("bench", "perception"): ("bench.perception:main", "CPU speed of tracker, detection and descriptors"),
     ("bench", "confidence"): ("bench.confidence:main", "does the tracker's confidence flag off-target boxes (AUC)"),
     ("bench", "candidates"): ("bench.candidates:main", "what re-detection saw, step by step, in one episode"),
+    ("bench", "compare"): ("bench.compare:main", "paired comparison of two trackers' bench track results (SR / AR intervals)"),
     ("bench", "coasting"): ("bench.coasting:main", "world-frame prediction error while the target is unseen, by predictor"),
     ("bench", "planner-latency"): ("bench.planner.latency:main", "planner latency per DDIM steps, torch vs fast CPU copy"),
     ("prototype", "build"): ("service.prototype_cli:main", "build a target prototype from reference images"),
