@@ -43,10 +43,14 @@ class BusConfig:
                 raise ValueError(f"endpoint must look like 'tcp/HOST:PORT', got {ep!r}")
 
     def to_zenoh(self) -> zenoh.Config:
+        """The Zenoh config: the file, then mode and scouting, then endpoints, then overrides.
+        Explicit ``listen`` endpoints replace the file's; without them a client listens on
+        nothing (a worker handed the service's router file must not try to open the router's
+        port), and a peer or router keeps the file's (none without a file)."""
         conf = zenoh.Config.from_file(self.config_file) if self.config_file else zenoh.Config()
         conf.insert_json5("mode", json.dumps(self.mode))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
-        if self.listen or not self.config_file:
+        if self.listen or not self.config_file or self.mode == "client":
             conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         if self.connect:
             conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
@@ -66,6 +70,37 @@ class BusConfig:
         for key, value in self.overrides:
             args += ["--cfg", f"{key}:{value}"]
         return args
+
+
+def file_listen_endpoints(config_file: str, mode: str) -> tuple[str, ...]:
+    """The endpoints a Zenoh JSON5 file has a session of ``mode`` listen on (its
+    ``listen/endpoints``: a list, or a map from mode to list); () when it names none.
+
+    Raises:
+        ValueError: the file cannot be read as a Zenoh config.
+    """
+    try:
+        value = json.loads(zenoh.Config.from_file(config_file).get_json("listen/endpoints"))
+    except (zenoh.ZError, ValueError, OSError) as exc:
+        raise ValueError(f"cannot read the listen endpoints of zenoh config {config_file!r}: {exc}") from exc
+    if isinstance(value, dict):
+        value = value.get(mode, [])
+    return tuple(str(v) for v in value or ())
+
+
+def local_endpoints(endpoints: tuple[str, ...]) -> tuple[str, ...]:
+    """Endpoints a process on the same host connects to, for endpoints a router listens on: the
+    unspecified addresses (0.0.0.0, [::]) become loopback (127.0.0.1, [::1])."""
+    out = []
+    for ep in endpoints:
+        proto, _, rest = ep.partition("/")
+        host, sep, port = rest.rpartition(":")
+        if host in ("0.0.0.0", ""):
+            host = "127.0.0.1"
+        elif host in ("[::]", "::"):
+            host = "[::1]"
+        out.append(f"{proto}/{host}{sep}{port}" if sep else ep)
+    return tuple(out)
 
 
 class BusUnavailable(ConnectionError):

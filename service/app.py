@@ -106,7 +106,7 @@ class GroundStation:
         self.lifecycle = Lifecycle.STARTING
         self.loop = asyncio.get_running_loop()
         self._stop_event = asyncio.Event()
-        bus = BusConfig(mode=self.cfg.bus_mode, listen=self.cfg.listen, connect=self.cfg.connect,
+        bus = BusConfig(mode=self.cfg.bus_mode, listen=self.cfg.listen_endpoints(), connect=self.cfg.connect,
                         config_file=self.cfg.zenoh_config)
         self.session = await asyncio.to_thread(open_session, bus)
         s, k = self.session, self.keys

@@ -163,11 +163,16 @@ class OperatorConfig:
         _positive(self, "max_clock_skew_s")
 
 
+DEFAULT_LISTEN = ("tcp/127.0.0.1:7447",)   # the service's endpoint without listen or a zenoh_config file
+
+
 @dataclass(frozen=True)
 class ServiceConfig:
     vehicle: str = "tello"
     bus_mode: str = "router"  # the service routes for its workers and clients
-    listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    # endpoints the service listens on; empty: the zenoh_config file's, or DEFAULT_LISTEN without
+    # a file (see listen_endpoints)
+    listen: tuple[str, ...] = ()
     connect: tuple[str, ...] = ()
     zenoh_config: Optional[str] = None
     telemetry_hz: float = 10.0
@@ -184,6 +189,24 @@ class ServiceConfig:
         _positive(self, "telemetry_hz")
         if self.reference_image and not Path(self.reference_image).is_file():
             raise FileNotFoundError(f"reference_image not found: {self.reference_image}")
+        if self.zenoh_config and not Path(self.zenoh_config).is_file():
+            raise FileNotFoundError(f"zenoh_config not found: {self.zenoh_config}")
+
+    def listen_endpoints(self) -> tuple[str, ...]:
+        """Where the service's session listens: ``listen`` when set, else the ``zenoh_config``
+        file's endpoints for ``bus_mode``, else ``DEFAULT_LISTEN`` (no file). Reads the file."""
+        if self.listen:
+            return self.listen
+        if self.zenoh_config:
+            from protocol.bus import file_listen_endpoints
+            return file_listen_endpoints(self.zenoh_config, self.bus_mode)
+        return DEFAULT_LISTEN
+
+    def worker_endpoints(self) -> tuple[str, ...]:
+        """What the service's own workers and local clients connect to: its listen endpoints
+        as seen from this host (0.0.0.0 -> 127.0.0.1), else the router it connects to."""
+        from protocol.bus import local_endpoints
+        return local_endpoints(self.listen_endpoints()) or self.connect
 
 
 # OAVAT_* variables that are not options: read by the daemon (log level, --config, the secret)

@@ -38,7 +38,7 @@ class Assembly:
 
 def worker_commands(cfg: ServiceConfig, segmenter: str) -> dict[str, list[str]]:
     """argv of each enabled worker, connected to the service's own endpoints."""
-    bus_args = BusConfig(mode="client", connect=cfg.listen or cfg.connect, config_file=cfg.zenoh_config).to_args()
+    bus_args = BusConfig(mode="client", connect=cfg.worker_endpoints(), config_file=cfg.zenoh_config).to_args()
     w = cfg.workers
     descriptor = ["--descriptor", w.descriptor] + (["--descriptor-weights", w.descriptor_weights]
                                                    if w.descriptor_weights else [])

@@ -90,7 +90,7 @@ async def run_demo(seconds: float, map_name: str, fps: float, out: Path, seed: i
          st.merger.track.phase if st.merger.track else "none"))
     await st.start()
     st.install_signal_handlers()
-    bus = BusConfig(mode="client", connect=cfg.listen)
+    bus = BusConfig(mode="client", connect=cfg.worker_endpoints())
     ref = reference_cutout(drone.world)
     t_start = time.monotonic()
     # wait for the detection worker, then hand it the reference through the operator interface

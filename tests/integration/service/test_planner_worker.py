@@ -38,7 +38,7 @@ def test_planner_worker_killed_mid_plan():
         st.on_command = lambda msg, action: sources.append((time.monotonic(), msg.source, msg.reason))
         await st.start()
         stop = threading.Event()
-        session = open_session(BusConfig(mode="client", connect=cfg.listen))
+        session = open_session(BusConfig(mode="client", connect=cfg.worker_endpoints()))
 
         def fake_tracker():  # PLAN phase on every frame, with a predicted box right of centre
             dec = FrameDecoder()

@@ -41,7 +41,7 @@ def test_station_with_workers_survives_sigkill_and_refuses_bad_credentials():
         cfg = _cfg()
         asm = assemble(cfg)
         st, sup = asm.station, asm.station.supervisor
-        bus = BusConfig(mode="client", connect=cfg.listen)
+        bus = BusConfig(mode="client", connect=cfg.worker_endpoints())
         sources: list[tuple[float, str, str]] = []
         flown: list = []
 
