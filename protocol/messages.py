@@ -93,7 +93,10 @@ class TrackState(_Base, tag="track"):
     no estimate exists); `kalman` the 8-D state [x, y, w, h, dx, dy, dw, dh] (px, px/s) used by
     the service to extrapolate the box to the present; `events` the phase transitions this step.
     `plan_box` (predict / plan with world-frame coasting): the box the planner is conditioned on,
-    between the last sighting and the prediction `box` (None: plan on `box`).
+    between the last sighting and the prediction `box` (None: plan on `box`). `lateral` (track /
+    predict): the sideways speed the pipeline adds to the box controller's command, m/s, + =
+    right (the peek's slide away from the side a partly hidden target walked behind,
+    `algorithms/control/peek.py`; 0 when off); the merge adds it.
     """
 
     phase: str
@@ -106,6 +109,7 @@ class TrackState(_Base, tag="track"):
     lost_frames: int = 0
     events: list[str] = []
     latency_ms: float = 0.0
+    lateral: float = 0.0
 
 
 class PlannedPath(_Base, tag="plan"):

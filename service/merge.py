@@ -9,7 +9,8 @@ stored as they arrive; `command(now)` decides from their ages:
     phase "plan" with a fresh active path        -> path follower
     phase "plan", fresh "direct" (line clear;    -> box controller on the (coasting) box, swept by the scan
       only from a planner worker run with --direct)
-    phase "track"/"predict" with a box           -> box controller on the box extrapolated to now
+    phase "track"/"predict" with a box           -> box controller on the box extrapolated to now,
+                                                    plus the tracking worker's sideways speed (the peek)
     otherwise ("detect", plan not ready, ...)     -> hover
 
 Ages are measured against the service's own arrival stamp of the frame a result refers to, so a
@@ -189,6 +190,9 @@ class CommandMerger:
             box = extrapolate_box(st, age)
             if box is not None:
                 action = self.controller.act(box, (st.frame_width, st.frame_height), dt)
+                if st.lateral:   # the pipeline's slide round the edge the target went behind
+                    action = np.asarray(action, dtype=np.float64).copy()
+                    action[1] += float(st.lateral)   # non-finite: refused below (hover)
                 return action, "track", st.phase, st.frame_seq
         self.controller.reset()
         return zero, "hover", f"phase {st.phase}", st.frame_seq

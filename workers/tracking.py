@@ -14,9 +14,11 @@ segmenter and descriptor itself:
   detection worker republishes its prototype every second, so a restarted tracker picks it up;
 - the motion the vehicle reported flying (`VelocityCommand.flown` on `cmd/velocity`), else the
   command the service actually sent, drives the pipeline's ego-motion compensation (the yaw in
-  the Kalman box, the dead reckoning of the world-frame coasting), not the pipeline's own
-  (unused) action; while coasting the published box is the pipeline's prediction (world-frame
-  when `PipelineConfig.ground_coast` is on).
+  the Kalman box, the dead reckoning of the world-frame coasting); of the pipeline's own action
+  only the sideways speed goes out (`TrackState.lateral`: the peek's slide, which the service's
+  merge adds to its box controller's command; forward, vertical and yaw are the merge's own, on
+  the box extrapolated to the present); while coasting the published box is the pipeline's
+  prediction (world-frame when `PipelineConfig.ground_coast` is on).
 
 Publishes one `TrackState` per frame.
 """
@@ -143,6 +145,8 @@ class TrackingLogic:
         # that filter's velocity)
         vel = np.zeros(4) if coasting else kf.velocity
         kalman = None if box is None else tuple(float(v) for v in np.concatenate([box, vel]))
+        # the box controller's lateral speed is 0 (the paper's PID): the pipeline's is its slide
+        lateral = float(res.action[1]) if res.phase.value in ("track", "predict") and np.isfinite(res.action[1]) else 0.0
         self._seq += 1
         return [(self._key_state, TrackState(
             phase=res.phase.value, frame_width=w, frame_height=h,
@@ -150,7 +154,8 @@ class TrackingLogic:
             plan_box=None if plan_box is None else tuple(float(v) for v in plan_box), confidence=float(res.confidence),
             kalman=kalman, lost_frames=self.pipeline.state.lost_frames,
             events=[f"{e.src.value}->{e.dst.value}:{e.reason}" for e in res.events],
-            latency_ms=(time.perf_counter() - t0) * 1e3, seq=self._seq, stamp=now, frame_seq=seq))]
+            latency_ms=(time.perf_counter() - t0) * 1e3, lateral=lateral, seq=self._seq, stamp=now,
+            frame_seq=seq))]
 
 
 def _args(p: argparse.ArgumentParser) -> None:

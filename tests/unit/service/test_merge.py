@@ -278,3 +278,24 @@ def test_a_result_that_breaks_the_merge_is_dropped_and_the_no_video_rule_still_h
     c = m.command(0.01)
     assert c.source == "hover" and "merge failed" in c.reason and m.track is None
     assert m.command(3.5).source == "land"
+
+
+def test_the_tracking_worker_s_slide_is_added_in_track_and_predict_only():
+    import msgspec
+    m = _merger()
+    t, out, seq = 0.0, {}, 0
+    for phase in ("track", "predict"):
+        for _ in range(30):
+            seq, t = seq + 1, t + 1 / 35
+            m.on_frame(seq, t)
+            m.on_track(msgspec.structs.replace(_state(seq, phase=phase, box=(80.0, 60.0, 20.0, 48.0)), lateral=-0.8))
+            out[phase] = m.command(t + 0.002)
+    assert out["track"].action[1] == pytest.approx(-0.8) and out["predict"].action[1] == pytest.approx(-0.8)
+    plain = _merger()   # the same state without a slide: the box controller's lateral 0
+    plain.on_frame(1, 0.0)
+    plain.on_track(_state(1, box=(80.0, 60.0, 20.0, 48.0)))
+    assert plain.command(0.01).action[1] == 0.0
+    m.on_frame(seq + 1, t + 0.03)
+    m.on_track(msgspec.structs.replace(_state(seq + 1, phase="track"), lateral=float("nan")))
+    c = m.command(t + 0.032)
+    assert c.source == "hover" and np.all(c.action == 0)   # a non-finite slide is refused: hover

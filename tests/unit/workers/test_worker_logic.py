@@ -299,3 +299,34 @@ def test_workers_outlive_a_restarted_service():
     out = p.step(TrackState(phase="plan", frame_width=W, frame_height=H, box=(80, 60, 16, 50), frame_seq=1),
                  {"frame": _frame(1, img)}, 60.0)
     assert [m.status for _, m in out] == ["active"]   # a fresh loss, planned at once
+
+
+@pytest.mark.parametrize("peek", [True, False])
+def test_tracking_publishes_the_peek_s_slide_for_the_merge(peek):
+    # the red person walks right across the view, then is gone: the pipeline slides left (away
+    # from the side it walked toward, algorithms/control/peek.py) and the worker says so
+    import dataclasses
+
+    from algorithms.pipeline_config import PipelineConfig
+    d = DetectionLogic("sim", "hsv").bind(KEYS)
+    _, _, outs = d.on_query("target", _cutout(), 0.0)
+    base = PipelineConfig(camera_hfov_deg=70.2)
+    t = TrackingLogic(dataclasses.replace(base, peek=dataclasses.replace(base.peek, enabled=peek))).bind(KEYS)
+    t.on_event("prototype", outs[0][1], 0.0)
+    seen = []
+    for seq in range(1, 13):
+        img, labels = _scene(70 + 3 * seq)
+        (_, st), = t.step(_frame(seq, img), {"detections": _detections(d, seq, img, labels)}, seq / 15)
+        seen.append(st)
+    # in full view, once the world-frame filter has settled (its first frames may misjudge the size)
+    assert all(s.phase == "track" for s in seen[1:]) and all(s.lateral == 0.0 for s in seen[-6:])
+    blank = np.full((H, W, 3), (90, 110, 90), np.uint8)
+    (_, st), = t.step(_frame(13, blank), {}, 13 / 15)
+    assert st.phase in ("track", "predict")
+    for seq in range(14, 18):
+        (_, st), = t.step(_frame(seq, blank), {}, seq / 15)
+    assert st.phase == "predict"
+    if peek:
+        assert st.lateral == pytest.approx(-t.config.peek.speed_mps)   # walked right: slide left
+    else:
+        assert st.lateral == 0.0
