@@ -85,6 +85,12 @@ class PrototypeUpdate(_Base, tag="prototype"):
     source: str = "offline"  # "offline" (new target) | "ema" | "average" (updates) | "current" (periodic)
     descriptor: str = ""
 
+    def __post_init__(self) -> None:
+        # refused at decoding (MessageDecoder counts it "invalid"), not deep in a worker's step
+        if self.dims < 1 or len(self.vector) != 4 * self.dims:
+            raise ValueError(f"prototype of {self.dims} dims must carry {4 * max(self.dims, 0)} bytes, "
+                             f"got {len(self.vector)}")
+
 
 class TrackState(_Base, tag="track"):
     """Tracking worker output for one frame.

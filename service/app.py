@@ -371,6 +371,10 @@ class GroundStation:
         log.info("operator: %s", op)
         if op == "status":
             return OperatorReply(request_id=rid, ok=True, status=self.status())
+        if self.lifecycle != Lifecycle.RUNNING and op != "estop":
+            # starting or stopping: nothing may take off (or arm) a drone the station will not
+            # command; the emergency stop is always obeyed
+            return OperatorReply(request_id=rid, ok=False, message=f"service {self.lifecycle.value}: {op} refused")
         if op == "set_target":
             ok, message = await self._forward_target(req.payload)
             if ok:

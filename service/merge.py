@@ -118,7 +118,7 @@ class CommandMerger:
         self.frames = FrameClock()
         self.track: Optional[TrackState] = None
         self.plan: Optional[PlannedPath] = None
-        self._following_plan = -1
+        self._following_plan: Optional[tuple[int, int]] = None   # (plan_id, frame_seq) being followed
         self._last_action = np.zeros(4)
         self._motion: Optional[np.ndarray] = None   # what the vehicle flies now (on_motion)
         self._last_time: Optional[float] = None
@@ -185,7 +185,7 @@ class CommandMerger:
             if self._plan_since is None:
                 self._plan_since = now
             return self._follow_plan(now, dt, st)
-        self._following_plan, self._plan_since = -1, None
+        self._following_plan, self._plan_since = None, None
         if st.phase in ("track", "predict"):
             box = extrapolate_box(st, age)
             if box is not None:
@@ -207,7 +207,7 @@ class CommandMerger:
                 return zero, "hover", "plan stale", st.frame_seq
             box = extrapolate_box(st, self._age(st.frame_seq, now))
             if box is not None:   # the planner saw nothing to plan around: pursue the prediction
-                self._following_plan = -1
+                self._following_plan = None
                 if self.scan_pursuit:   # swept like a path's faced point: walkers turn round corners
                     box = box_turned_by(box, self.scan.angle(t_scan), st.frame_width, self._camera.hfov_rad)
                 return self.controller.act(box, (st.frame_width, st.frame_height), dt), "track", \
@@ -219,13 +219,15 @@ class CommandMerger:
             return zero, "hover", "plan stale", st.frame_seq
         step = max(dt, 1e-3)
         # the motion flown since the last command, unless the path starts here and now
-        delta = None if self._motion is None or plan.plan_id != self._following_plan else \
+        # a path is known by its id and its frame: a restarted planner counts its ids from 0 again
+        key = (plan.plan_id, plan.frame_seq)
+        delta = None if self._motion is None or key != self._following_plan else \
             integrate_pose(np.zeros(3), self._motion, step)
-        if plan.plan_id != self._following_plan:
+        if key != self._following_plan:
             look = None if plan.look_at is None else \
                 self.scan.swing(np.asarray(plan.look_at, dtype=np.float64), t_scan)
             self.follower.reset(np.asarray(plan.waypoints, dtype=np.float64), look_at=look)
-            self._following_plan = plan.plan_id
+            self._following_plan = key
         # a coasting (world-frame) prediction walks on between plans: keep facing where it is now
         # (swept by the scan: the walker mostly turns round the corner it vanished behind)
         look = None

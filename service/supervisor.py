@@ -6,7 +6,8 @@ A worker is *dead* when its process exited, *silent* when no health report came 
 session reconnects is no reason to kill a worker that still reports).
 Either way it is killed (SIGKILL if SIGTERM is ignored) and restarted after a backoff that
 doubles up to `restart_backoff_max_s`, reset once the worker has been healthy for a while.
-`poll(now)` is synchronous and cheap; the service calls it a few times a second.
+`poll(now)` is synchronous, cheap and never waits on a process (a killed one is reaped by later
+polls); the service calls it from its event loop a few times a second.
 """
 from __future__ import annotations
 
@@ -50,6 +51,7 @@ class Supervisor:
         self.clock = clock
         self.on_started = on_started
         self.workers = {name: WorkerProcess(name, argv) for name, argv in commands.items()}
+        self._dying: list[tuple[str, subprocess.Popen, float]] = []   # killed, not yet reaped
 
     def _spawn(self, w: WorkerProcess, now: float) -> None:
         w.proc = subprocess.Popen(w.argv, stdin=subprocess.DEVNULL, start_new_session=True)
@@ -81,20 +83,33 @@ class Supervisor:
             w.alive_token = alive
 
     # -- the check -----------------------------------------------------------------------------
-    def _kill(self, w: WorkerProcess) -> None:
+    def _kill(self, w: WorkerProcess, now: float) -> None:
+        """SIGKILL the worker's process group without waiting (this runs on the service's event
+        loop): the process is reaped by later polls (``_reap``)."""
         if w.proc is None or w.proc.poll() is not None:
             return
         try:
             os.killpg(w.proc.pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
-        try:
-            w.proc.wait(timeout=2.0)
-        except subprocess.TimeoutExpired:
-            log.error("worker %s (pid %d) did not die after SIGKILL", w.name, w.proc.pid)
+        if w.proc.poll() is None:
+            self._dying.append((w.name, w.proc, now))
+
+    def _reap(self, now: float) -> None:
+        """Collect killed processes that have exited; name once those still there after 2 s
+        (e.g. stuck in a driver call: they die when it returns)."""
+        still = []
+        for name, proc, since in self._dying:
+            if proc.poll() is not None:
+                continue
+            if now - since > 2.0 and since >= 0:
+                log.error("worker %s (pid %d) did not die 2 s after SIGKILL", name, proc.pid)
+                since = -1.0   # said once
+            still.append((name, proc, since))
+        self._dying = still
 
     def _fail(self, w: WorkerProcess, reason: str, now: float) -> None:
-        self._kill(w)
+        self._kill(w, now)
         w.state, w.last_reason = "restarting", reason
         w.restart_at = now + w.backoff_s
         w.history.append(f"{reason}; restart in {w.backoff_s:.1f} s")
@@ -102,7 +117,9 @@ class Supervisor:
         w.backoff_s = min(w.backoff_s * 2, self.cfg.restart_backoff_max_s)
 
     def poll(self, now: Optional[float] = None) -> None:
+        """Check every worker once; restart the dead and silent. Never waits on a process."""
         now = self.clock() if now is None else now
+        self._reap(now)
         for w in self.workers.values():
             if w.state == "stopped":
                 continue
@@ -142,7 +159,11 @@ class Supervisor:
                 w.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 log.warning("worker %s ignored SIGTERM; killing", w.name)
-                self._kill(w)
+                self._kill(w, time.monotonic())
+                try:
+                    w.proc.wait(timeout=2.0)   # stop() blocks anyway (it runs off the event loop)
+                except subprocess.TimeoutExpired:
+                    log.error("worker %s (pid %d) did not die after SIGKILL", w.name, w.proc.pid)
 
 
 def worker_command(module: str, vehicle: str, bus_args: list[str], extra: list[str]) -> list[str]:

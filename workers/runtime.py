@@ -121,6 +121,7 @@ class WorkerRuntime:
         self._stats = _Stats()
         self._seq = 0
         self._dropped_events = 0
+        self._last_error_log = -1e9   # clock time of the last logged failure (rate limit)
 
     def stop(self) -> None:
         self._stop.set()
@@ -145,6 +146,11 @@ class WorkerRuntime:
 
     def _query_callback(self, name: str) -> Callable[[zenoh.Query], None]:
         def on_query(query: zenoh.Query) -> None:
+            if len(self._queries) >= (self._queries.maxlen or 0):
+                # a full queue would silently drop the oldest request: refuse this one at once
+                query.reply_err(b"busy: too many requests pending")
+                query.drop()
+                return
             self._queries.append((name, query))  # answered from the loop; held until then
             self._wake.set()
         return on_query
@@ -164,6 +170,19 @@ class WorkerRuntime:
         finally:
             query.drop()
         return outputs
+
+    def _guarded(self, what: str, fn: Callable[..., Any], *args: Any) -> Any:
+        """``fn(*args)``, or None when it raises: a bad input must not kill the worker. Errors
+        are counted (``Health.errors``) and logged at most every 5 s."""
+        try:
+            return fn(*args)
+        except Exception:
+            self._stats.errors += 1
+            now = self.clock()
+            if now - self._last_error_log > 5.0:
+                log.exception("worker %s: %s failed (errors so far: %d)", self.logic.name, what, self._stats.errors)
+                self._last_error_log = now
+            return None
 
     def _publish(self, session: zenoh.Session, outputs: list[Output]) -> None:
         for key, msg in outputs:
@@ -199,7 +218,6 @@ class WorkerRuntime:
                 subs.append(session.declare_queryable(qkey, self._query_callback(qname)))
             log.info("worker %s up (pid %d) on %s", self.logic.name, os.getpid(), self.keys.vehicle)
             next_health = self.clock()
-            last_error_log = -1e9
             parent = os.getppid()
             while not self._stop.is_set():
                 if os.getppid() != parent:  # the supervisor died: never outlive it
@@ -214,25 +232,22 @@ class WorkerRuntime:
                     trigger = self._latest.get(self.logic.trigger) if self.logic.trigger in self._fresh else None
                     self._fresh.discard(self.logic.trigger)
                     latest = dict(self._latest)
-                t0 = time.perf_counter()
-                try:
-                    outputs: list[Output] = []
-                    for qname, query in pending_queries:
-                        outputs += self._answer(qname, query, now)
-                    for name, msg in events:
-                        outputs += self.logic.on_event(name, msg, now)
-                    if trigger is not None:
-                        outputs += self.logic.step(trigger, latest, now)
+                # each query, each queued event and the step fail alone: one bad message loses
+                # neither the others queued behind it nor what was already answered
+                outputs: list[Output] = []
+                for qname, query in pending_queries:
+                    outputs += self._guarded(f"query {qname}", self._answer, qname, query, now) or []
+                for name, msg in events:
+                    outputs += self._guarded(f"event {name}", self.logic.on_event, name, msg, now) or []
+                if trigger is not None:
+                    t0 = time.perf_counter()
+                    stepped = self._guarded("step", self.logic.step, trigger, latest, now)
+                    if stepped is not None:
+                        outputs += stepped
                         self._stats.steps += 1
                         self._stats.window_steps += 1
                         self._stats.latencies_ms.append((time.perf_counter() - t0) * 1e3)
-                    self._publish(session, outputs)
-                except Exception:  # a bad input must not kill the worker
-                    self._stats.errors += 1
-                    if now - last_error_log > 5.0:
-                        log.exception("worker %s: step failed (errors so far: %d)",
-                                      self.logic.name, self._stats.errors)
-                        last_error_log = now
+                self._guarded("publish", self._publish, session, outputs)
                 if now >= next_health:
                     session.put(self.keys.health(self.logic.name), encode(self._health(now)))
                     next_health = now + self.health_period_s

@@ -85,3 +85,32 @@ def test_stopping_while_flying_hovers_and_lands_before_anything_else_goes_out():
             await st.stop()
 
     asyncio.run(scenario())
+
+
+def test_a_stopping_station_refuses_operator_commands_but_answers_status():
+    from protocol.auth import make_request
+
+    async def scenario():
+        asm = assemble(_cfg())
+        st, drone = asm.station, asm.sim_drone
+        await st.start()
+        await asyncio.to_thread(asm.start_source)
+        try:
+            await wait_for(lambda: drone.flying, 20, "take-off")
+            stopping = asyncio.get_running_loop().create_task(st.stop())
+            await asyncio.sleep(0)            # stop() has begun: hover, then land
+            assert st.lifecycle.value == "stopping"
+            for op in ("arm", "takeoff", "land"):
+                reply = await st._dispatch(make_request(op, "s"))
+                assert not reply.ok and "refused" in reply.message
+            status = await st._dispatch(make_request("status", "s"))
+            assert status.ok
+            await stopping
+            assert not drone.flying
+            reply = await st._dispatch(make_request("takeoff", "s"))   # stopped: still refused
+            assert not reply.ok and not drone.flying
+        finally:
+            await asyncio.to_thread(asm.stop_source)
+            await st.stop()
+
+    asyncio.run(scenario())

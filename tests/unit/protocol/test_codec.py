@@ -96,3 +96,18 @@ def test_operator_signing_bytes_cover_every_field_but_auth():
     assert req.signing_bytes() == msgspec.structs.replace(req, auth="x").signing_bytes()
     for change in (dict(op="land"), dict(nonce="m"), dict(wall=2.0), dict(payload=b"1"), dict(request_id="r2")):
         assert msgspec.structs.replace(req, **change).signing_bytes() != req.signing_bytes()
+
+def test_a_prototype_whose_bytes_do_not_match_its_dims_is_refused_at_decoding():
+    import msgspec
+
+    import protocol as p
+    good = p.PrototypeUpdate(version=1, dims=3, vector=b"\0" * 12, seq=1)
+    dec = p.MessageDecoder(p.PrototypeUpdate)
+    assert dec.decode(p.encode(good)) == good
+    raw = msgspec.msgpack.decode(p.encode(good))
+    raw["vector"] = b"\0" * 10
+    assert dec.decode(msgspec.msgpack.encode(raw)) is None and dec.dropped["invalid"] == 1
+    with pytest.raises(ValueError, match="must carry 12 bytes"):
+        p.PrototypeUpdate(version=1, dims=3, vector=b"\0" * 10)
+    with pytest.raises(ValueError):
+        p.PrototypeUpdate(version=1, dims=0, vector=b"")

@@ -299,3 +299,17 @@ def test_the_tracking_worker_s_slide_is_added_in_track_and_predict_only():
     m.on_track(msgspec.structs.replace(_state(seq + 1, phase="track"), lateral=float("nan")))
     c = m.command(t + 0.032)
     assert c.source == "hover" and np.all(c.action == 0)   # a non-finite slide is refused: hover
+
+
+def test_a_restarted_planner_s_first_path_is_followed_although_its_id_repeats():
+    m = _merger()
+    fol = m.follower
+    m.on_frame(1, 0.0)
+    m.on_track(_state(1, phase="plan"))
+    m.on_plan(PlannedPath(plan_id=0, waypoints=[(1.0, 0.0), (2.0, 0.0)], frame_seq=1))
+    assert m.command(0.01).source == "plan" and fol.resets == 1
+    m.on_frame(2, 0.05)
+    m.on_track(_state(2, phase="plan"))
+    # the planner died and came back: its ids start from 0 again, on a newer frame
+    m.on_plan(PlannedPath(plan_id=0, waypoints=[(0.0, 1.0), (0.0, 2.0)], frame_seq=2))
+    assert m.command(0.06).source == "plan" and fol.resets == 2   # the new path, not the old one's rest
