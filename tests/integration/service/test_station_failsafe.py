@@ -4,6 +4,7 @@ workers (their results are injected the way the Zenoh callbacks hand them over).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 
 import numpy as np
@@ -65,14 +66,24 @@ def test_a_broken_merge_and_a_failed_landing_leave_the_watchdog_landing_the_dron
     asyncio.run(scenario())
 
 
+@contextlib.asynccontextmanager
+async def _flying_station():
+    """The station with its simulated drone, started, auto-armed and flying; stopped on exit."""
+    asm = assemble(_cfg())
+    st, drone = asm.station, asm.sim_drone
+    await st.start()
+    await asyncio.to_thread(asm.start_source)
+    try:
+        await wait_for(lambda: drone.flying, 20, "take-off")
+        yield st, drone
+    finally:
+        await asyncio.to_thread(asm.stop_source)
+        await st.stop()
+
+
 def test_stopping_while_flying_hovers_and_lands_before_anything_else_goes_out():
     async def scenario():
-        asm = assemble(_cfg())
-        st, drone = asm.station, asm.sim_drone
-        await st.start()
-        await asyncio.to_thread(asm.start_source)
-        try:
-            await wait_for(lambda: drone.flying, 20, "take-off")
+        async with _flying_station() as (st, drone):
             st._on_track(TrackState(phase="track", frame_width=160, frame_height=120, box=(150.0, 60.0, 10.0, 30.0),
                                     frame_seq=st._seq))
             sent: list[str] = []
@@ -80,9 +91,6 @@ def test_stopping_while_flying_hovers_and_lands_before_anything_else_goes_out():
             await st.stop()   # video still flowing, a track state asking to turn
             assert not drone.flying and sent == []
             assert np.all(drone._action == 0)
-        finally:
-            await asyncio.to_thread(asm.stop_source)
-            await st.stop()
 
     asyncio.run(scenario())
 
@@ -91,12 +99,7 @@ def test_a_stopping_station_refuses_operator_commands_but_answers_status():
     from protocol.auth import make_request
 
     async def scenario():
-        asm = assemble(_cfg())
-        st, drone = asm.station, asm.sim_drone
-        await st.start()
-        await asyncio.to_thread(asm.start_source)
-        try:
-            await wait_for(lambda: drone.flying, 20, "take-off")
+        async with _flying_station() as (st, drone):
             stopping = asyncio.get_running_loop().create_task(st.stop())
             await asyncio.sleep(0)            # stop() has begun: hover, then land
             assert st.lifecycle.value == "stopping"
@@ -109,8 +112,5 @@ def test_a_stopping_station_refuses_operator_commands_but_answers_status():
             assert not drone.flying
             reply = await st._dispatch(make_request("takeoff", "s"))   # stopped: still refused
             assert not reply.ok and not drone.flying
-        finally:
-            await asyncio.to_thread(asm.stop_source)
-            await st.stop()
 
     asyncio.run(scenario())
