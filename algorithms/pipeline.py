@@ -449,8 +449,8 @@ class OAVATPipeline:
             else:
                 f.ema = self.detection.enhance(det.features[j], det, z, j)
             self._learn_aspect(det, j, f.img_size)
-        elif det is not None and cfg.ema.gated:
-            f.ema = UpdateDecision(False, "no_candidate", float("nan"))
+        elif cfg.ema.gated:   # no instance under the box, or no detection this frame (detect_every)
+            f.ema = UpdateDecision(False, "no_candidate" if det is not None else "no_detection", float("nan"))
         else:               # the paper's rule: the tracker crop, whatever it is
             feat, _ = self.detection.target_feature(f.image, None, z, cfg.overlap_iou)
             f.ema = self.detection.enhance(feat, det, z, None)
@@ -634,6 +634,9 @@ class OAVATPipeline:
                     a = np.asarray(a, dtype=np.float64)
                     if a.shape != (4,) or not np.all(np.isfinite(a)):
                         raise ValueError(f"planner must return a finite (4,) action, got {a!r}")
+                    # the planner flies: the box PIDs start afresh on re-acquisition (no integral,
+                    # derivative or slew base from before the loss; FollowController's promise)
+                    self.controller.reset()
                     return a
             cfg = self.config
             if cfg.lost_pursuit and self.ground is not None and self.ground.initialized:

@@ -226,6 +226,10 @@ def test_detect_every_skips_the_segmenter_in_track(occl):
     counts = [r.n_candidates for r in res[1:40]]
     assert 0 in counts and 2 in counts                       # skipped and detection frames
     assert on_target(res, occl)[:45].mean() > 0.9
+    # the gated enhancement waits for a detection frame: never a raw tracker crop in between
+    skipped = [r for r in res if r.phase == Phase.TRACK and r.n_candidates == 0]
+    assert skipped and all(r.ema is not None and not r.ema.applied and r.ema.reason == "no_detection" for r in skipped)
+    assert any(r.ema is not None and r.ema.applied for r in res)
 
 
 class RecordingPlanner:
@@ -521,3 +525,19 @@ def test_peek_slides_away_from_the_side_the_target_walked_behind(occl, enabled):
         assert all(v == pytest.approx(-np.sign(c) * 0.7) for c, v in moving)
     else:
         assert all(r.action[1] == 0.0 for r in res)
+
+
+def test_the_box_pids_start_afresh_after_the_planner_flew(occl):
+    # the first command on re-acquisition is a fresh controller's on that box, not one carried
+    # over from before the loss (integral, derivative over the whole gap, slew base)
+    from algorithms.control.follow import FollowController
+
+    cfg = PipelineConfig(state=StateMachineConfig(plan_after=8))
+    pipe = OAVATPipeline(cfg, proto_of(occl), SEG, DESC, planner=lambda image, nbox: np.array([0.3, 0.0, 0.0, 0.1]))
+    res = run(pipe, occl)
+    phases = [r.phase for r in res]
+    back = next(i for i in range(1, len(res)) if phases[i] == Phase.TRACK and phases[i - 1] == Phase.PLAN)
+    fresh = FollowController(cfg.follow)
+    h, w = occl.frames[back].shape[:2]
+    expected = fresh.act(pipe.amodal(res[back].box), (w, h), 1 / 30.0)
+    assert np.allclose(res[back].action[[0, 2, 3]], expected[[0, 2, 3]], atol=1e-9)
