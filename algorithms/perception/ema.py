@@ -84,11 +84,15 @@ class PrototypeUpdater:
         return self._vec.astype(np.float32)
 
     def set_vector(self, vector: np.ndarray) -> None:
-        """Adopt a prototype updated elsewhere (the detection worker's EMA); the anchor stays."""
+        """Adopt a prototype updated elsewhere (the detection worker's EMA) or reset to (the
+        anchor switch); the anchor stays. The running average starts again from it, as one
+        sample, so that the next update of ``mode="average"`` does not bring back the mean it
+        replaced."""
         v = np.asarray(vector, dtype=np.float64).reshape(-1)
         if v.shape != self._vec.shape or not np.all(np.isfinite(v)):
             raise ValueError(f"prototype must be a finite ({self._vec.shape[0]},) vector, got shape {v.shape}")
         self._vec = l2_normalize(v)
+        self._sum, self._count = self._vec.copy(), 1
 
     @property
     def anchor(self) -> np.ndarray:

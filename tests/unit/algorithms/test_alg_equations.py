@@ -51,6 +51,20 @@ def test_eq9_ema_step_and_update():
     np.testing.assert_allclose(up.vector, np.array([0.8, 0.2]) / math.hypot(0.8, 0.2), rtol=1e-6)
 
 
+def test_a_reset_prototype_starts_the_running_average_again():
+    # nine updates toward a look-alike, then reset to the anchor (the anchor switch): the next
+    # update averages the anchor with the new view, not the look-alike's mean with it
+    up = PrototypeUpdater(np.array([1.0, 0.0, 0.0]), EMAConfig(mode="average", gated=False))
+    for _ in range(9):
+        up.propose(np.array([0.0, 1.0, 0.0]))
+    assert up.vector[1] > 0.9
+    up.set_vector(up.anchor)
+    up.propose(np.array([1.0, 0.0, 0.0]))
+    assert np.allclose(up.vector, [1.0, 0.0, 0.0])          # (anchor + view) / 2, normalised
+    up.propose(np.array([0.0, 0.0, 1.0]))
+    assert np.allclose(up.vector, np.array([2.0, 0.0, 1.0]) / math.sqrt(5.0))   # mean of three
+
+
 def test_average_and_none_modes():
     up = PrototypeUpdater(np.array([1.0, 0.0]), EMAConfig(mode="average", gated=False))
     up.propose(np.array([0.0, 1.0]))
