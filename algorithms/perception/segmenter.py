@@ -102,12 +102,32 @@ class LabelImageSegmenter:
         return out
 
 
+def unletterbox_mask(mask: np.ndarray, frame_hw: tuple[int, int]) -> np.ndarray:
+    """A mask (mh, mw) of a frame (h, w) letterboxed into it (scaled by one gain, centred,
+    padded; ultralytics' inference layout) -> (h, w) bool on the frame. A mask of the frame's own
+    size is returned as is; one of its aspect is only resized."""
+    m = np.asarray(mask)
+    h, w = int(frame_hw[0]), int(frame_hw[1])
+    if m.ndim != 2 or m.shape[0] < 1 or m.shape[1] < 1 or h < 1 or w < 1:
+        raise ValueError(f"mask must be (rows, cols) and the frame size positive, got {m.shape} for {frame_hw}")
+    mh, mw = m.shape
+    if (mh, mw) != (h, w):
+        gain = min(mh / h, mw / w)
+        pad_x, pad_y = (mw - w * gain) / 2.0, (mh - h * gain) / 2.0
+        top, left = int(round(pad_y - 0.1)), int(round(pad_x - 0.1))
+        bottom, right = mh - int(round(pad_y + 0.1)), mw - int(round(pad_x + 0.1))
+        m = m[top:max(bottom, top + 1), left:max(right, left + 1)]
+        m = cv2.resize(m.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST)
+    return m.astype(bool)
+
+
 class YoloESegmenter:
     """ultralytics YOLO-E instance segmentation, text-prompted with ``classes``.
 
     Blocking; loads ``weights`` (local file, FileNotFoundError if absent) at
     construction. Requires ``pip install ultralytics`` (OptionalDependencyError
-    otherwise). Masks are resized to the frame size.
+    otherwise). Masks come at the frame's size (``retina_masks``); any other size is taken as
+    ultralytics' letterbox and undone (``unletterbox_mask``).
     """
 
     def __init__(self, weights: str | Path, classes: tuple[str, ...] = ("person",), conf: float = 0.25,
@@ -131,8 +151,10 @@ class YoloESegmenter:
     def segment(self, image_rgb: np.ndarray, aux: Any = None) -> list[Candidate]:
         validate_image(image_rgb)
         h, w = image_rgb.shape[:2]
+        # ultralytics expects BGR ndarrays; retina_masks: masks at the frame's size (without it
+        # they come at the letterboxed inference size, padding included)
         res = self.model.predict(image_rgb[..., ::-1], conf=self.conf, imgsz=self.imgsz, device=self.device,
-                                 verbose=False)[0]  # ultralytics expects BGR ndarrays
+                                 retina_masks=True, verbose=False)[0]
         out: list[Candidate] = []
         if res.boxes is None or len(res.boxes) == 0:
             return out
@@ -142,7 +164,7 @@ class YoloESegmenter:
         for i in range(len(xyxy)):
             mask = None
             if masks is not None:
-                mask = cv2.resize(masks[i].astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
+                mask = unletterbox_mask(masks[i], (h, w))
                 if not mask.any():
                     mask = None
             box = xyxy_to_xywh(xyxy[i])

@@ -128,3 +128,70 @@ def test_yoloe_missing_file_and_dependency(tmp_path):
         pass
     with pytest.raises(OptionalDependencyError, match="pip install"):
         YoloESegmenter(w)
+
+
+def test_a_letterboxed_mask_is_put_back_on_the_frame():
+    from algorithms.perception.segmenter import unletterbox_mask
+    from algorithms.types import box_from_mask
+    # a 120 x 160 frame at imgsz 320: scaled x2 to 240 x 320, padded 8 rows top and bottom to 256
+    frame = np.zeros((120, 160), bool)
+    frame[40:100, 50:70] = True
+    boxed = np.zeros((256, 320), np.float32)
+    boxed[8 + 80:8 + 200, 100:140] = 1.0
+    back = unletterbox_mask(boxed, (120, 160))
+    assert back.shape == (120, 160) and back.dtype == bool
+    assert np.allclose(box_from_mask(back), box_from_mask(frame), atol=1.0)
+    assert unletterbox_mask(frame, (120, 160)) is not frame and np.array_equal(unletterbox_mask(frame, (120, 160)), frame)
+    with pytest.raises(ValueError):
+        unletterbox_mask(np.zeros((0, 3)), (120, 160))
+
+
+def test_yoloe_asks_ultralytics_for_masks_at_the_frame_s_size(tmp_path, monkeypatch):
+    # ultralytics is an optional extra (not installed here): a stand-in module with its YOLOE
+    # interface records the call, so the adaptor's side of it is checked
+    import sys
+    import types
+
+    calls = {}
+
+    class _T:   # the tensors' .cpu().numpy()
+        def __init__(self, a):
+            self.a = np.asarray(a)
+
+        def cpu(self):
+            return self
+
+        def numpy(self):
+            return self.a
+
+    class _YOLOE:
+        def __init__(self, path):
+            calls["path"] = path
+
+        def get_text_pe(self, classes):
+            return classes
+
+        def set_classes(self, classes, pe):
+            calls["classes"] = classes
+
+        def predict(self, image, **kw):
+            calls["kw"] = kw
+            h, w = image.shape[:2]
+            mask = np.zeros((1, h, w), np.float32)
+            mask[0, 40:100, 50:70] = 1.0
+            return [types.SimpleNamespace(boxes=_Boxes(), masks=types.SimpleNamespace(data=_T(mask)))]
+
+    class _Boxes:
+        xyxy, conf = _T([[50.0, 40.0, 70.0, 100.0]]), _T([0.9])
+
+        def __len__(self):
+            return 1
+
+    monkeypatch.setitem(sys.modules, "ultralytics", types.SimpleNamespace(YOLOE=_YOLOE))
+    w = tmp_path / "yoloe-11s-seg.pt"
+    w.write_bytes(b"x")
+    seg = YoloESegmenter(w)
+    cands = seg.segment(np.zeros((120, 160, 3), np.uint8))
+    assert calls["kw"]["retina_masks"] is True and calls["classes"] == ["person"]
+    assert len(cands) == 1 and cands[0].mask.shape == (120, 160)
+    assert np.allclose(cands[0].box, [60.0, 70.0, 20.0, 60.0])
