@@ -42,8 +42,10 @@ class StateMachineConfig:
     give_up_after: int = 300
 
     def __post_init__(self) -> None:
-        if self.plan_after < 1:
-            raise ValueError(f"StateMachineConfig.plan_after must be >= 1, got {self.plan_after}")
+        if self.plan_after < 2:
+            # the first lost frame is PREDICT's (TRACK -> PREDICT), PLAN comes on the plan_after-th
+            raise ValueError(f"StateMachineConfig.plan_after must be >= 2 (PREDICT holds the first lost frame), "
+                             f"got {self.plan_after}")
         if self.give_up_after <= self.plan_after:
             raise ValueError(f"StateMachineConfig.give_up_after={self.give_up_after} must exceed "
                              f"plan_after={self.plan_after}")
@@ -71,7 +73,7 @@ class TrackStateMachine:
 
         ``matched``: prototype matching found the target this frame (detection or
         re-detection). ``confident``: the tracker ran and c_t >= eta_c. Returns
-        the transitions that happened (0, 1 or 2 when e.g. re-acquired then ok).
+        the transitions that happened this frame (none or one).
         """
         self.frame += 1
         out: list[Transition] = []

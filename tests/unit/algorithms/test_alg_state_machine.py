@@ -45,3 +45,10 @@ def test_enum_values_and_config():
     assert [p.value for p in Phase] == ["detect", "track", "predict", "plan"]
     with pytest.raises(ValueError, match="give_up_after"):
         StateMachineConfig(plan_after=5, give_up_after=5)
+    with pytest.raises(ValueError, match="plan_after must be >= 2"):
+        StateMachineConfig(plan_after=1)    # PREDICT holds the first lost frame: PLAN could not come on it
+
+
+def test_plan_comes_on_the_plan_after_th_lost_frame():
+    phases, _ = run([(True, False)] + [(False, False)] * 4, plan_after=2)
+    assert phases == [Phase.TRACK, Phase.PREDICT, Phase.PLAN, Phase.PLAN, Phase.PLAN]
