@@ -313,3 +313,26 @@ def test_a_restarted_planner_s_first_path_is_followed_although_its_id_repeats():
     # the planner died and came back: its ids start from 0 again, on a newer frame
     m.on_plan(PlannedPath(plan_id=0, waypoints=[(0.0, 1.0), (0.0, 2.0)], frame_seq=2))
     assert m.command(0.06).source == "plan" and fol.resets == 2   # the new path, not the old one's rest
+
+
+def test_the_box_pids_start_afresh_after_a_path_was_flown():
+    m = _merger()
+    t, seq = 0.0, 0
+    for _ in range(20):   # tracking a target off to the right: the yaw PID winds up
+        seq, t = seq + 1, t + 1 / 35
+        m.on_frame(seq, t)
+        m.on_track(_state(seq, box=(150.0, 60.0, 20.0, 48.0)))
+        m.command(t + 0.001)
+    seq, t = seq + 1, t + 1 / 35
+    m.on_frame(seq, t)
+    m.on_track(_state(seq, phase="plan"))
+    m.on_plan(PlannedPath(plan_id=1, waypoints=[(1.0, 0.0), (2.0, 0.0)], frame_seq=seq))
+    assert m.command(t + 0.001).source == "plan"
+    seq, t = seq + 1, t + 1 / 35
+    m.on_frame(seq, t)
+    box = (100.0, 60.0, 20.0, 48.0)
+    m.on_track(_state(seq, box=box))        # re-acquired
+    fresh = FollowController()
+    expected = fresh.act(np.array(box), (160, 120), 1 / 35)
+    got = m.controller.act(np.array(box), (160, 120), 1 / 35)   # what the merge's controller gives now
+    assert np.allclose(got, expected)
