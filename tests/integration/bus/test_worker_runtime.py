@@ -49,25 +49,27 @@ def test_a_bad_event_loses_neither_the_events_behind_it_nor_the_step(loopback_en
             seen.set()
 
     test.declare_subscriber("test/out/**", on_out)
+    healthy = threading.Event()
+    test.declare_subscriber(rt.keys.health("probe"), lambda sample: healthy.set())
     worker = threading.Thread(target=rt.run, daemon=True)
     worker.start()
     try:
-        deadline = time.monotonic() + 10
-        while not rt._queues and time.monotonic() < deadline:    # subscribed
-            time.sleep(0.05)
-        time.sleep(0.5)                                          # the subscription reaches the test session
+        assert healthy.wait(20)                                  # its loop runs: subscribed and publishing
         with rt._lock:   # queue the three at once, as a burst between two loop turns would
             for m in (b"bad", b"good-1", b"good-2"):
                 rt._queues["ev"].append(m)
-        test.put("test/tick", b"go")
-        assert seen.wait(10), got
+        deadline = time.monotonic() + 20
+        while not seen.is_set() and time.monotonic() < deadline:
+            test.put("test/tick", b"go")                         # until the routes are up both ways
+            seen.wait(0.2)
+        assert seen.is_set(), got
         assert probe.events[:3] == [b"bad", b"good-1", b"good-2"]
         assert {"test/out/good-1", "test/out/good-2", "test/out/step"} <= set(got)
         assert rt._stats.errors == 1
         test.put("test/tick", b"boom")                           # a failing step: counted, the loop goes on
         for m in (b"good-3",):
             test.put("test/ev", m)
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + 20
         while "test/out/good-3" not in got and time.monotonic() < deadline:
             time.sleep(0.05)
         assert "test/out/good-3" in got and worker.is_alive()
