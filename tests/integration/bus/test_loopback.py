@@ -1,8 +1,6 @@
 """Two real Zenoh peer sessions on an explicit loopback endpoint, multicast scouting off."""
 import threading
 
-import zenoh
-
 import protocol as p
 from protocol.bus import BusConfig, open_session
 
