@@ -184,12 +184,12 @@ class CommandMerger:
         if st.phase == "plan":
             if self._plan_since is None:
                 self._plan_since = now
-            out = self._follow_plan(now, dt, st)
-            if out[1] != "track":
+            action, source, reason, frame_seq = self._follow_plan(now, dt, st)
+            if source != "track":
                 # a path (or nothing) flies: the box PIDs start afresh on re-acquisition, with no
                 # integral, derivative or slew base from before the loss (only direct pursuit uses them)
                 self.controller.reset()
-            return out
+            return action, source, reason, frame_seq
         self._following_plan, self._plan_since = None, None
         if st.phase in ("track", "predict"):
             box = extrapolate_box(st, age)

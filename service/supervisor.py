@@ -51,7 +51,8 @@ class Supervisor:
         self.clock = clock
         self.on_started = on_started
         self.workers = {name: WorkerProcess(name, argv) for name, argv in commands.items()}
-        self._dying: list[tuple[str, subprocess.Popen, float]] = []   # killed, not yet reaped
+        # killed, not yet reaped: (name, process, when killed, whether its survival was logged)
+        self._dying: list[tuple[str, subprocess.Popen, float, bool]] = []
 
     def _spawn(self, w: WorkerProcess, now: float) -> None:
         w.proc = subprocess.Popen(w.argv, stdin=subprocess.DEVNULL, start_new_session=True)
@@ -93,19 +94,19 @@ class Supervisor:
         except ProcessLookupError:
             pass
         if w.proc.poll() is None:
-            self._dying.append((w.name, w.proc, now))
+            self._dying.append((w.name, w.proc, now, False))
 
     def _reap(self, now: float) -> None:
         """Collect killed processes that have exited; name once those still there after 2 s
         (e.g. stuck in a driver call: they die when it returns)."""
         still = []
-        for name, proc, since in self._dying:
+        for name, proc, since, told in self._dying:
             if proc.poll() is not None:
                 continue
-            if now - since > 2.0 and since >= 0:
+            if not told and now - since > 2.0:
                 log.error("worker %s (pid %d) did not die 2 s after SIGKILL", name, proc.pid)
-                since = -1.0   # said once
-            still.append((name, proc, since))
+                told = True
+            still.append((name, proc, since, told))
         self._dying = still
 
     def _fail(self, w: WorkerProcess, reason: str, now: float) -> None:
