@@ -26,6 +26,7 @@ import argparse
 import logging
 import signal
 import socket
+import math
 import threading
 import time
 from collections import deque
@@ -42,6 +43,14 @@ log = logging.getLogger(__name__)
 
 NO_REPLY = ("rc", "emergency", "reboot")  # sent without waiting: never answered
 
+
+def _finite(text: str) -> float:
+    """A command argument as a finite float; ValueError otherwise (``inf``, ``nan``, ``1e400``)."""
+    v = float(text)
+    if not math.isfinite(v):
+        raise ValueError(f"not a finite number: {text!r}")
+    return v
+
 Camera = Callable[[DroneState], np.ndarray]
 
 
@@ -50,8 +59,9 @@ class EmulatorConfig:
     """Ports, video format and timing of the emulator.
 
     port: where commands are received (not 8889 on the same host as djitellopy,
-    which binds 0.0.0.0:8889). state_port / video_port: where the *client*
-    listens (0 = djitellopy's defaults 8890 / 11111 are used as given).
+    which binds 0.0.0.0:8889; 0: any free port, ``TelloEmulator.port`` after start).
+    state_port / video_port: where the *client* listens (djitellopy's 8890 / 11111 by
+    default; a client's ``port`` command moves them).
     """
 
     host: str = "127.0.0.1"
@@ -71,10 +81,13 @@ class EmulatorConfig:
     serial: str = "0TQZEMUL0001"
 
     def __post_init__(self) -> None:
-        for name in ("port", "state_port", "video_port"):
+        for name, low in (("port", 0), ("state_port", 1), ("video_port", 1)):
             v = getattr(self, name)
-            if not 0 <= v <= 65535:
-                raise ValueError(f"{name} must be 0..65535, got {v!r}")
+            if not low <= v <= 65535:
+                raise ValueError(f"{name} must be {low}..65535, got {v!r}")
+        if self.gop < 1 or self.bitrate <= 0:
+            # checked here: the encoder is made only once streaming starts, in the video thread
+            raise ValueError(f"gop must be >= 1 and bitrate > 0, got {self.gop!r}, {self.bitrate!r}")
         for name in ("fps", "state_hz", "sim_hz", "command_timeout_s"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
@@ -173,7 +186,11 @@ class TelloEmulator:
             self.commands.append(text)
             if self._client_ip != addr[0]:
                 self._client_ip = addr[0]
-            reply = self.handle(text)
+            try:
+                reply = self.handle(text)
+            except Exception:   # one bad command must not end the command thread
+                log.exception("command %r failed", text)
+                reply = None if text.split()[0].lower() in NO_REPLY else "error"
             if reply is not None:
                 try:
                     self._sock.sendto(reply.encode(), addr)
@@ -190,7 +207,7 @@ class TelloEmulator:
         try:
             with self._lock:
                 return self._handle_locked(cmd, args)
-        except (ValueError, IndexError):
+        except (ValueError, IndexError, ArithmeticError):
             # commands the SDK never answers get no reply even when malformed: a stray "error"
             # would be read as the answer to the client's next command
             return None if cmd in NO_REPLY else "error"
@@ -216,7 +233,7 @@ class TelloEmulator:
         if cmd in queries:
             return queries[cmd]()
         if cmd == "rc":
-            a, b, c, dd = (int(float(v)) for v in args[:4])
+            a, b, c, dd = (int(_finite(v)) for v in args[:4])
             if s.flying:
                 d.rc(a, b, c, dd)
             return None
@@ -253,7 +270,7 @@ class TelloEmulator:
         if cmd in ("cw", "ccw"):
             if not s.flying:
                 return "error Not flying"
-            d.rotate(float(args[0]) * (1 if cmd == "cw" else -1))
+            d.rotate(_finite(args[0]) * (1 if cmd == "cw" else -1))
             return "ok"
         if cmd == "go":
             if not s.flying:
@@ -286,6 +303,8 @@ class TelloEmulator:
                         self._out.sendto(state.tello_state_line().encode(), (ip, self._state_port))
                     except OSError as e:
                         log.debug("state send failed: %s", e)
+                    except Exception:   # a state that cannot be written must not end physics or the auto-land
+                        log.exception("state packet failed")
 
     # -- video --------------------------------------------------------------------------
     def _video_loop(self) -> None:

@@ -37,6 +37,24 @@ def test_queries_and_replies(emu):
     assert h("land") == "ok" and not emu.state.flying
 
 
+def test_non_finite_numbers_are_refused_and_the_state_stays_writable(emu):
+    h = emu.handle
+    assert h("takeoff") == "ok"
+    assert h("rc inf 0 0 0") is None and h("rc 1e400 0 0 0") is None and h("rc nan 0 0 0") is None
+    assert emu.state.rc == (0, 0, 0, 0)          # refused, not applied (and never answered)
+    for bad in ("cw nan", "ccw inf", "cw 1e400"):
+        assert h(bad) == "error"
+    assert math.isfinite(emu.state.yaw)
+    emu.state.tello_state_line()                  # what the state thread writes still writes
+    assert h("command") == "ok" and h("rc 10 0 0 0") is None and emu.state.rc == (10, 0, 0, 0)
+
+
+def test_a_video_format_the_encoder_would_refuse_is_refused_at_configuration():
+    for kw in ({"gop": 0}, {"bitrate": 0}, {"state_port": 0}, {"video_port": 0}):
+        with pytest.raises(ValueError):
+            EmulatorConfig(**kw)
+
+
 def test_rc_kinematics_and_state_line():
     d = Drone()
     d.takeoff()
