@@ -188,7 +188,9 @@ class GroundStation:
             await asyncio.to_thread(self.session.close)
             self.session = None
         self.vehicle.close()
-        self._vehicle_thread.shutdown(wait=False)
+        # a landing still running on the vehicle thread (past the 8 s above) ends before the source
+        # closes the link, which would otherwise land a second time over the same reply socket
+        await asyncio.to_thread(self._vehicle_thread.shutdown, True)
         self.lifecycle = Lifecycle.STOPPED
         log.info("service stopped: %d frames, %d commands", self.frames, self.commands)
 
@@ -434,7 +436,8 @@ class GroundStation:
         try:
             await self._on_vehicle_thread(self.vehicle.takeoff)
         except Exception as exc:
-            log.error("take-off failed: %s", exc)
+            log.error("take-off failed: %s%s", exc,
+                      "; the drone may be airborne: counted as flying (land to be sure)" if self.vehicle.flying else "")
 
     async def _on_vehicle_thread(self, call: Callable[[], Any]) -> Any:
         """Run a blocking vehicle call (take-off, landing: seconds) on the vehicle's own thread:

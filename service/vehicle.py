@@ -3,7 +3,9 @@ the service calls those from a worker thread (`asyncio.to_thread`)."""
 from __future__ import annotations
 
 import logging
+import math
 import threading
+import time
 from typing import Optional, Protocol
 
 import numpy as np
@@ -79,12 +81,17 @@ class TelloVehicle:
     Take-off and landing block until the drone answers (seconds).
     """
 
+    GROUND_HEIGHT_CM = 0   # the state packet's `h` (cm above the take-off point) on the ground
+    STATE_STALE_S = 0.5    # no new state packet for this long (they come at 10 Hz): no motion reported
+
     def __init__(self, rc: RcConfig, source, motion_telemetry: bool = False) -> None:  # source: TelloSource
         self.rc_cfg = rc
         self.source = source
         self.flying = False
         self.motion_telemetry = motion_telemetry
         self._yaw_rate = 0.0   # the last commanded yaw rate (rad/s)
+        self._state: Optional[dict] = None   # the last state packet seen (djitellopy: a new dict each)
+        self._state_t = -math.inf            # when it was first seen (time.monotonic())
 
     @property
     def tello(self):
@@ -93,8 +100,11 @@ class TelloVehicle:
         return self.source.tello
 
     def send_velocity(self, action: np.ndarray) -> tuple[int, int, int, int]:
-        rc = to_rc(action, self.rc_cfg)
-        self.tello.send_rc_control(*rc)
+        rc = to_rc(action, self.rc_cfg)   # already clamped to -100..100
+        # not djitellopy's send_rc_control: it silently drops an rc sent within 1 ms of the previous
+        # one by the wall clock, so a hover right after a command (or every command, after the
+        # clock steps back) would never be sent while we report it sent
+        self.tello.send_command_without_return("rc {} {} {} {}".format(*rc))
         self._yaw_rate = rc[3] / 100.0 * self.rc_cfg.full_scale_yaw
         return rc
 
@@ -104,19 +114,41 @@ class TelloVehicle:
         packet's integer yaw degrees are too coarse to differentiate at 30 Hz). Off (None) by
         default: DJI documents neither the axes nor the signs of vgx / vgy, and users report
         forward flight reading negative vgx (DJITelloPy issue #96); check them on your
-        airframe before relying on them. None too before the first state packet."""
+        airframe before relying on them. None too before the first state packet, and once
+        none has come for ``STATE_STALE_S`` (djitellopy keeps the last one forever: a lost link
+        must not read as the drone still flying its last velocity)."""
         if not self.motion_telemetry or self.source.tello is None:
             return None
         try:
             st = self.tello.get_current_state()
+            now = time.monotonic()
+            if st is not self._state:
+                self._state, self._state_t = st, now
+            if now - self._state_t > self.STATE_STALE_S:
+                return None
             vx, vy, vz = (float(st[k]) / 10.0 for k in ("vgx", "vgy", "vgz"))
         except Exception:  # no state packet yet, or a malformed one
             return None
         return np.array([vx, vy, -vz, self._yaw_rate])
 
     def takeoff(self) -> None:
-        self.tello.takeoff()
+        """Blocks until the drone answers (djitellopy retries). Raises if it never confirms; then
+        `flying` is True unless the state packet says the drone is on the ground (a lost reply
+        may be all that failed), so that landing, by the watchdog, the operator or a stop, stays
+        possible."""
+        try:
+            self.tello.takeoff()
+        except Exception:
+            self.flying = not self._on_ground()
+            raise
         self.flying = True
+
+    def _on_ground(self) -> bool:
+        """True only when the latest state packet says so (height at the ground's)."""
+        try:
+            return int(self.tello.get_current_state()["h"]) <= self.GROUND_HEIGHT_CM
+        except Exception:   # no state packet: not known to be on the ground
+            return False
 
     def land(self) -> None:
         """Blocks until the drone answers (djitellopy retries); raises if it never confirms, and

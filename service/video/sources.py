@@ -378,8 +378,17 @@ class TelloSource(VideoSource):
         self.tello.streamon()
 
     def stop(self) -> None:
-        """streamoff (land if flying, via djitellopy's `end()`), close the video path."""
+        """Land if djitellopy counts the drone flying (blocks: up to 3 x 7 s of retries), streamoff
+        (djitellopy's `end()`), close the video path. A landing that fails is logged (`end()`
+        would swallow it) and not tried again here: the Tello lands by itself 15 s after its
+        last command."""
         if self.tello is not None:
+            if getattr(self.tello, "is_flying", False):
+                try:
+                    self.tello.land()
+                except Exception as e:
+                    log.error("landing on shutdown failed (%s): the drone may still be flying", e)
+                    self.tello.is_flying = False   # end() would only try again, silently
             try:
                 self.tello.end()
             except Exception as e:  # a drone that went away must not block shutdown

@@ -121,7 +121,9 @@ def test_the_tello_vehicle_reads_its_motion_from_the_state_packets(emulator, dji
         assert m[0] == pytest.approx(0.5, abs=0.11) and m[1] == pytest.approx(0.3, abs=0.11)  # dm/s packets
         assert abs(m[2]) <= 0.1 and m[3] == pytest.approx(0.35, abs=0.02)
         assert plain.motion() is None, "off by default (a real Tello's axes are undocumented)"
-        vehicle.send_velocity(np.zeros(4))
+        vehicle.send_velocity(np.array([0.5, 0.0, 0.0, 0.0]))
+        vehicle.send_velocity(np.zeros(4))   # a hover right after a command is sent too
+        assert wait_until(lambda: emulator.state.rc == (0, 0, 0, 0), timeout=2.0), emulator.state.rc
         vehicle.land()
     finally:
         src.stop()
