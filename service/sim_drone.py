@@ -127,6 +127,13 @@ class SimDrone:
             self._thread.join(timeout=5.0)
 
     def _run(self, on_frame: FrameCallback) -> None:
+        try:
+            self._loop(on_frame)
+        except Exception:
+            # the camera stops with the world: the service's watchdog sees no video and lands
+            log.exception("simulated drone stopped after %d steps", self.steps)
+
+    def _loop(self, on_frame: FrameCallback) -> None:
         dt = self.world.config.dt
         next_t = time.monotonic()
         while not self._stop.is_set():
@@ -134,7 +141,8 @@ class SimDrone:
                 action = self._action.copy() if self.flying else np.zeros(4)
             obs, reward, terminated, truncated, info = self.world.step(action)
             self.steps += 1
-            self._battery = max(0.0, self._battery - dt / 12.0)  # ~20 min of flight
+            if self.flying:
+                self._battery = max(0.0, self._battery - dt / 12.0)  # ~20 min of flight
             st = self.world.state
             tr = self.trace
             tr.drone.append((st.drone.x, st.drone.y))

@@ -28,7 +28,7 @@ import numpy as np
 from sim.camera import CameraPose, Intrinsics, bearing_and_range
 from sim.collision import obstacle_array
 from sim.config import WorldConfig
-from sim.drone import DroneLimits, DronePose, step_drone, world_to_command
+from sim.drone import DroneLimits, DronePose, clip_action, step_drone, world_to_command
 from sim.maps import MapSpec, get_map
 from sim.metrics import EpisodeStats, is_terminated, is_truncated, is_visible, next_invisible_streak, step_reward
 from sim.occupancy import OccupancyGrid, rasterize
@@ -204,6 +204,7 @@ class TrackingWorld:
         if self._rng is None:
             raise RuntimeError("call reset() before step()")
         dt = self.config.dt
+        clip_action(action, self.limits)   # refuse a bad command (ValueError) before anyone walks
         self._walk_one_step()
         before = self._drone
         self._drone, collided, _ = step_drone(self._drone, action, dt, self.limits, self._boxes)

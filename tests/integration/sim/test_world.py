@@ -207,3 +207,12 @@ def test_distractors_cross_the_target():
         assert closest < 1.5 and crowded > 20
     finally:
         w.close()
+
+
+def test_a_bad_command_is_refused_before_anyone_walks(room):
+    room.reset(3)
+    before = room.state.target
+    for bad in ([np.nan, 0, 0, 0], [0.1, 0.2, 0.3]):
+        with pytest.raises(ValueError, match="action"):
+            room.step(np.array(bad))
+    assert room.state.target == before   # the seeded episode goes on exactly as it would have
