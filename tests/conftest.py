@@ -10,6 +10,21 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 
+def pytest_collection_modifyitems(config, items) -> None:
+    """``gpu`` tests skip unless torch sees a CUDA device; ``hardware`` ones unless
+    ``OAVAT_TELLO=1`` (a real Tello on the link)."""
+    cuda = None
+    for item in items:
+        if item.get_closest_marker("gpu") is not None:
+            if cuda is None:
+                import torch
+                cuda = bool(torch.cuda.is_available())
+            if not cuda:
+                item.add_marker(pytest.mark.skip(reason="needs a CUDA device"))
+        if item.get_closest_marker("hardware") is not None and os.environ.get("OAVAT_TELLO") != "1":
+            item.add_marker(pytest.mark.skip(reason="needs a real Tello (OAVAT_TELLO=1)"))
+
+
 @pytest.fixture
 def loopback_endpoint() -> str:
     from protocol.bus import free_tcp_port

@@ -125,3 +125,19 @@ def test_shipped_planners_plan_the_same_paths_with_the_fast_copy(checkpoint):
         box = np.array([0.4 + 0.1 * seed, 0.55, 0.08, 0.3])
         np.testing.assert_allclose(fast.plan(img, box, seed=seed).waypoints, plain.plan(img, box, seed=seed).waypoints,
                                    atol=1e-4)
+
+
+@pytest.mark.gpu
+@pytest.mark.parametrize("checkpoint", ["planner.pt", "planner-nobox.pt"])
+def test_shipped_planners_plan_the_cpu_s_paths_on_cuda(checkpoint):
+    """Where a CUDA device is lent: the planner and its critic on the GPU give the CPU's paths
+    (the noise is drawn on the CPU from the seed, so only float rounding differs)."""
+    rng = np.random.default_rng(5)
+    kwargs = dict(samples=5, critic=WEIGHTS / "freespace.pt", fast_cpu=False)
+    cpu = DiffusionPlanner.load(WEIGHTS / checkpoint, **kwargs)
+    gpu = DiffusionPlanner.load(WEIGHTS / checkpoint, device="cuda", **kwargs)
+    for seed in range(3):
+        img = rng.integers(0, 255, (120, 160, 3), dtype=np.uint8)
+        box = np.array([0.45 + 0.1 * seed, 0.55, 0.08, 0.3])
+        np.testing.assert_allclose(gpu.plan(img, box, seed=seed).waypoints, cpu.plan(img, box, seed=seed).waypoints,
+                                   atol=2e-3)
