@@ -188,13 +188,14 @@ class GTNoisySegmenter:
             raise ValueError(f"gt drop probability must be in [0, 1), got {drop}")
         if distractors < 0:
             raise ValueError(f"distractors must be >= 0, got {distractors}")
-        self.noise, self.drop, self.k = noise, drop, distractors
-        self.rng = np.random.default_rng(seed)
-        self._d: np.ndarray | None = None    # (K, 2) distractor centres
-        self._size = np.array([20.0, 40.0])
+        self.noise, self.drop, self.k, self.seed = noise, drop, distractors, seed
+        self.reset()
 
     def reset(self) -> None:
-        self._d = None
+        """A new sequence: the same noise whatever ran before it."""
+        self.rng = np.random.default_rng(self.seed)
+        self._d: np.ndarray | None = None    # (K, 2) distractor centres
+        self._size = np.array([20.0, 40.0])
 
     def segment(self, image_rgb: np.ndarray, aux: Any = None) -> list:
         from algorithms.types import Candidate, clip_box

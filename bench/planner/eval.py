@@ -155,11 +155,12 @@ def evaluate(data: str, full_ckpt: str | None, nobox_ckpt: str | None, split: st
     straight = StraightLinePlanner(StraightLineConfig(horizon=arr["traj"].shape[1], camera=camera))
     aims = np.stack([straight.predicted_target(arr["box"][i]) for i in range(n)])
     preds["straight"] = np.stack([straight.plan(None, arr["box"][i]).waypoints for i in range(n)])
-    latency = None
+    latency, steps_used = None, ddim_steps
     for name, ck in (("full", full_ckpt), ("nobox", nobox_ckpt)):
         if ck:
             pl = DiffusionPlanner.load(ck, num_steps=ddim_steps, samples=samples, critic=critic,
                                        sight_select=sight_select, guidance=guidance)
+            steps_used = pl.num_steps   # the checkpoint's own when not given
             preds[name] = diffusion_paths(pl, arr["image"], arr["box"], seed)
             if name == "full":
                 latency = measure_latency(pl, arr["image"][0], arr["box"][0])
@@ -186,7 +187,7 @@ def evaluate(data: str, full_ckpt: str | None, nobox_ckpt: str | None, split: st
         result[name]["by_distance"] = {k: summarize([r for r, nr in zip(rows, arr["near"]) if bool(nr) == want])
                                        for k, want in (("near", True), ("far", False))}
     result["latency_ms"] = None if latency is None else latency[0]
-    result["info"] = {"n_samples": n, "split": split, "ddim_steps": ddim_steps, "threads": threads,
+    result["info"] = {"n_samples": n, "split": split, "ddim_steps": steps_used, "threads": threads,
                       "samples": samples, "critic": critic, "sight_select": sight_select,
                       "guidance": None if guidance is None else dataclasses.asdict(guidance),
                       "latency_p95_ms": None if latency is None else latency[1],

@@ -193,6 +193,18 @@ def test_gt_noisy_is_labelled_diagnostic_and_follows_gt(datasets, capsys):
 
 
 @needs_vtest
+def test_gt_noisy_gives_a_sequence_the_same_noise_whatever_ran_before_it():
+    from bench.eval_video import GTNoisySegmenter
+
+    seg, img, gt = GTNoisySegmenter(noise=0.05, distractors=2, seed=3), np.zeros((120, 160, 3), np.uint8), \
+        np.array([50.0, 50.0, 20.0, 40.0])
+    first = [c.box for c in seg.segment(img, gt)]
+    for _ in range(5):   # another sequence
+        seg.segment(img, gt)
+    seg.reset()
+    np.testing.assert_array_equal([c.box for c in seg.segment(img, gt)], first)
+
+
 def test_ortrack_from_a_checkout_tracks_the_real_footage(datasets, capsys, tmp_path):
     """`--ortrack DIR`: the paper's tracker T from a user's checkout (here one the test writes,
     ORTrack-shaped, tests/ortrack_checkout.py) replaces the correlation filter."""

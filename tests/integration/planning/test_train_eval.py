@@ -85,6 +85,7 @@ def test_resume_and_eval_json(small_dataset, tmp_path, capsys):
     assert res["expert"]["visible_at_end"] == 1.0
     assert res["expert"]["visible_at_end_render"] >= 0.75  # grid line of sight mostly agrees with the renderer
     assert res["latency_ms"] > 0
+    assert res["info"]["ddim_steps"] == TINY.num_inference_steps   # the checkpoint's own, not None
     assert (tmp_path / "plots" / "paths.png").stat().st_size > 1000
 
     # both diffusion variants guided off the shipped critic's predicted obstacles while sampling
