@@ -320,14 +320,15 @@ class TelloEmulator:
                 continue
             if enc is None:
                 enc = H264Encoder(cfg.width, cfg.height, cfg.fps, bitrate=cfg.bitrate, gop=cfg.gop)
+            # taken before encoding: a streamon that asks for a key frame meanwhile gets the next one
+            want_idr, self._want_idr = self._want_idr, False
             try:
                 rgb = self.camera(self.state)
-                aus = enc.encode(rgb, keyframe=self._want_idr)
+                aus = enc.encode(rgb, keyframe=want_idr)
             except Exception:
                 log.exception("camera/encoder failed; video stopped")
                 self._stream_on = False
                 continue
-            self._want_idr = False
             dest = (self._client_ip, self._video_port)
             for au in aus:
                 for pkt in packetize(au, cfg.mtu):
