@@ -70,7 +70,8 @@ class PipelinePolicy:
                  measured_motion: bool = True, scan_pursuit: bool = True, direct_when_clear: bool = False,
                  guidance: Optional["GuidanceConfig"] = None, close_look: bool = False,
                  trail: bool = False, wide_box_range: str = "height", peek: bool = True,
-                 descriptor: Optional[dict] = None, overrides: Optional[dict] = None) -> None:
+                 descriptor: Optional[dict] = None, overrides: Optional[dict] = None,
+                 schedule: Optional[tuple[int, int]] = None) -> None:
         self.descriptor = descriptor   # HSVStripeConfig fields (None: the default descriptor)
         self.overrides = overrides or {}   # top-level PipelineConfig fields set over the calibrated default
         self.wide_box_range = wide_box_range   # what a too-wide box's restored height is trusted for
@@ -85,10 +86,11 @@ class PipelinePolicy:
         if planner is not None:
             ckpt = planner_checkpoint(planner)
             crit = planner_checkpoint("freespace") if critic else None
-            from algorithms.planning.recovery import RecoveryController
+            from algorithms.planning.recovery import PlanSchedule, RecoveryController
+            # schedule: (replan_every frames, max_plans) of the receding horizon (None: PlanSchedule's)
             self._planner_factory = lambda dt: RecoveryController.from_checkpoint(
                 ckpt, dt=dt, critic=crit, scan_pursuit=scan_pursuit, direct_when_clear=direct_when_clear,
-                guidance=guidance)
+                guidance=guidance, schedule=None if schedule is None else PlanSchedule(*schedule))
 
     def reset(self, world, obs, info) -> None:
         from algorithms.perception.descriptor import HSVStripeConfig, HSVStripeDescriptor
