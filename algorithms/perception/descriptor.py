@@ -268,7 +268,8 @@ class Dinov3Descriptor:
         if pooling not in ("masked_mean", "cls"):
             raise ValueError(f"pooling must be 'masked_mean' or 'cls', got {pooling!r}")
         self._torch = torch
-        self.model = weights if isinstance(weights, DinoV3ViT) else load_dinov3(weights, device=device)
+        # a given model is moved too: the crops go to ``device``
+        self.model = weights.to(device) if isinstance(weights, DinoV3ViT) else load_dinov3(weights, device=device)
         self.model.eval()
         p = self.model.spec.patch_size
         if input_size % p or input_size <= 0:
