@@ -90,6 +90,11 @@ __all__ = ["TRACKERS", "TrackerPolicy", "Unavailable", "make_tracker", "planner_
            "require_pipeline_tracker"]
 
 
+
+def _plan_after(frames: int):
+    from algorithms.tracking.state_machine import StateMachineConfig
+    return StateMachineConfig(plan_after=frames)
+
 TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
     "oracle": ("steers on ground truth", GroundTruthOracle),
     "idle": ("does nothing", IdlePolicy),
@@ -150,6 +155,12 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
                        lambda: PipelinePolicy(schedule=(5, 10))),
     "oavat-nobox-replan-5": ("the no-box planner re-planning every 5 lost frames, up to 10 plans a loss",
                              lambda: PipelinePolicy(planner="nobox", schedule=(5, 10))),
+    "oavat-plan-after-5": ("PLAN after 5 lost frames instead of 10 (StateMachineConfig(plan_after=5))",
+                           lambda: PipelinePolicy(overrides={"state": _plan_after(5)})),
+    "oavat-nobox-plan-after-5": ("the no-box planner, PLAN after 5 lost frames instead of 10",
+                                 lambda: PipelinePolicy(planner="nobox", overrides={"state": _plan_after(5)})),
+    "oavat-pid-plan-after-5": ("PID only, its lost-target approach after 5 lost frames instead of 10",
+                               lambda: PipelinePolicy(planner=None, overrides={"state": _plan_after(5)})),
     "oracle-peek": ("steers on ground truth, sliding away from the side the target walked behind", OraclePeek),
     "oavat-bearing": ("a too-wide box off the prediction's size corrects the world-frame bearing only",
                       lambda: PipelinePolicy(wide_box_range="bearing")),
