@@ -90,10 +90,11 @@ __all__ = ["TRACKERS", "TrackerPolicy", "Unavailable", "make_tracker", "planner_
            "require_pipeline_tracker"]
 
 
-
 def _plan_after(frames: int):
+    """The state machine with PLAN after ``frames`` lost frames (the `*-plan-after-5` screens)."""
     from algorithms.tracking.state_machine import StateMachineConfig
     return StateMachineConfig(plan_after=frames)
+
 
 TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
     "oracle": ("steers on ground truth", GroundTruthOracle),

@@ -24,9 +24,9 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import signal
 import socket
-import math
 import threading
 import time
 from collections import deque
@@ -50,6 +50,7 @@ def _finite(text: str) -> float:
     if not math.isfinite(v):
         raise ValueError(f"not a finite number: {text!r}")
     return v
+
 
 Camera = Callable[[DroneState], np.ndarray]
 
