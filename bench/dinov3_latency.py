@@ -59,9 +59,9 @@ def _candidates(k: int, width: int = 640, height: int = 480) -> list:
     from algorithms.types import Candidate
 
     out = []
+    yy, xx = np.mgrid[0:height, 0:width]
     for i in range(k):
         cx, cy, w, h = width * (i + 1) / (k + 1), height * 0.55, 60.0, 150.0
-        yy, xx = np.mgrid[0:height, 0:width]
         mask = ((xx - cx) / (w / 2)) ** 2 + ((yy - cy) / (h / 2)) ** 2 <= 1.0
         out.append(Candidate(np.array([cx, cy, w, h]), mask))
     return out

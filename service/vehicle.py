@@ -146,7 +146,7 @@ class TelloVehicle:
     def _on_ground(self) -> bool:
         """True only when the latest state packet says so (height at the ground's)."""
         try:
-            return int(self.tello.get_current_state()["h"]) <= self.GROUND_HEIGHT_CM
+            return int(self.tello.get_height()) <= self.GROUND_HEIGHT_CM
         except Exception:   # no state packet: not known to be on the ground
             return False
 

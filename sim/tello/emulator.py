@@ -187,11 +187,7 @@ class TelloEmulator:
             self.commands.append(text)
             if self._client_ip != addr[0]:
                 self._client_ip = addr[0]
-            try:
-                reply = self.handle(text)
-            except Exception:   # one bad command must not end the command thread
-                log.exception("command %r failed", text)
-                reply = None if text.split()[0].lower() in NO_REPLY else "error"
+            reply = self.handle(text)
             if reply is not None:
                 try:
                     self._sock.sendto(reply.encode(), addr)
@@ -208,7 +204,9 @@ class TelloEmulator:
         try:
             with self._lock:
                 return self._handle_locked(cmd, args)
-        except (ValueError, IndexError, ArithmeticError):
+        except Exception as exc:   # one bad command must not end the command thread
+            if not isinstance(exc, (ValueError, IndexError, ArithmeticError)):   # malformed is expected
+                log.exception("command %r failed", text)
             # commands the SDK never answers get no reply even when malformed: a stray "error"
             # would be read as the answer to the client's next command
             return None if cmd in NO_REPLY else "error"

@@ -22,6 +22,9 @@ class _Tello:
             raise KeyError("no state packet yet")
         return self.state
 
+    def get_height(self) -> int:   # djitellopy: the state's "h", cm; raises without one
+        return self.get_current_state()["h"]
+
     def send_command_without_return(self, command: str) -> None:
         self.sent.append(command)
 
