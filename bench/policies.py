@@ -71,7 +71,7 @@ class PipelinePolicy:
                  guidance: Optional["GuidanceConfig"] = None, close_look: bool = False,
                  trail: bool = False, wide_box_range: str = "height", peek: bool = True,
                  descriptor: Optional[dict] = None, overrides: Optional[dict] = None,
-                 schedule: Optional[tuple[int, int]] = None) -> None:
+                 schedule: Optional[tuple[int, int]] = None, sight_select: bool = True) -> None:
         self.descriptor = descriptor   # HSVStripeConfig fields (None: the default descriptor)
         self.overrides = overrides or {}   # top-level PipelineConfig fields set over the calibrated default
         self.wide_box_range = wide_box_range   # what a too-wide box's restored height is trusted for
@@ -90,7 +90,8 @@ class PipelinePolicy:
             # schedule: (replan_every frames, max_plans) of the receding horizon (None: PlanSchedule's)
             self._planner_factory = lambda dt: RecoveryController.from_checkpoint(
                 ckpt, dt=dt, critic=crit, scan_pursuit=scan_pursuit, direct_when_clear=direct_when_clear,
-                guidance=guidance, schedule=None if schedule is None else PlanSchedule(*schedule))
+                guidance=guidance, schedule=None if schedule is None else PlanSchedule(*schedule),
+                sight_select=sight_select)
 
     def reset(self, world, obs, info) -> None:
         from algorithms.perception.descriptor import HSVStripeConfig, HSVStripeDescriptor

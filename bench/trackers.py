@@ -118,6 +118,9 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
     "oavat-pid": ("no planner (PID only)", lambda: PipelinePolicy(planner=None)),
     "oavat-nobox": ("planner without the box condition", lambda: PipelinePolicy(planner="nobox")),
     "oavat-no-critic": ("planner without the free-space critic", lambda: PipelinePolicy(critic=False)),
+    "oavat-no-sight-select": ("the critic keeps the medoid of the clear draws, not only those whose end it "
+                              "predicts to see the box's target (sight_select False)",
+                              lambda: PipelinePolicy(sight_select=False)),
     "oavat-world": ("planner fine-tuned with hidden-target states of the tracking world (planner-world.pt)",
                     lambda: PipelinePolicy(planner="world")),
     "oavat-world-nobox": ("the no-box planner fine-tuned the same way (planner-world-nobox.pt)",

@@ -100,13 +100,15 @@ class RecoveryController:
     @classmethod
     def from_checkpoint(cls, path: str | FsPath, dt: float = 0.1, num_steps: Optional[int] = None,
                         samples: int = 5, critic: str | FsPath | None = None,
-                        guidance: GuidanceConfig | None = None, **kw) -> "RecoveryController":
+                        guidance: GuidanceConfig | None = None, sight_select: bool = True,
+                        **kw) -> "RecoveryController":
         """The shipped planner as the service runs it: medoid of `samples` draws per plan (of
-        those the free-space `critic` checkpoint predicts clear, when given; `guidance`: the
-        draws guided off the critic's predicted obstacles while sampling)."""
+        those the free-space `critic` checkpoint predicts clear, when given, and of those the
+        ones whose end it predicts to see the box's target unless ``sight_select`` is False;
+        `guidance`: the draws guided off the critic's predicted obstacles while sampling)."""
         from algorithms.planning.planner import DiffusionPlanner
-        return cls(DiffusionPlanner.load(path, num_steps=num_steps, samples=samples, critic=critic, guidance=guidance),
-                   dt=dt, **kw)
+        return cls(DiffusionPlanner.load(path, num_steps=num_steps, samples=samples, critic=critic, guidance=guidance,
+                                         sight_select=sight_select), dt=dt, **kw)
 
     def reset(self) -> None:
         """The PLAN phase ended (re-acquired or gave up): the next loss plans afresh."""

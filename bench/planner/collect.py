@@ -99,6 +99,10 @@ class CollectConfig:
         long_wall_fraction: share of single and double samples (drawn per index from
             ``default_rng([seed, index, 2])``; the others are exactly those of fraction 0) built of
             long thin walls like the occlusion maps' (``scene._canonical``) instead of 0.6-3 m boxes.
+        split_rule: how the readers split the samples by index (``bench.planner.dataset.split_of``):
+            "rotating20" (default since session 41: every split holds the structures and looks in
+            the data set's proportions) or "mod20" (the rule before; its val and test splits hold only
+            default-look samples; the shipped checkpoints' Planning-20k was collected with it).
     """
 
     samples: int = 20000
@@ -112,6 +116,7 @@ class CollectConfig:
     near_fraction: float = 0.0
     near_distance_m: tuple[float, float] = (1.8, 3.2)
     long_wall_fraction: float = 0.0
+    split_rule: str = "rotating20"
     scene: SceneConfig = field(default_factory=SceneConfig)
     expert: ExpertConfig = field(default_factory=ExpertConfig)
 
@@ -128,6 +133,8 @@ class CollectConfig:
             raise ValueError(f"CollectConfig.near_distance_m must be (min, max) with 0 < min < max, got {self.near_distance_m}")
         if not 0.0 <= self.max_visible_fraction < 1.0:
             raise ValueError(f"CollectConfig.max_visible_fraction must be in [0, 1), got {self.max_visible_fraction}")
+        if self.split_rule not in ("rotating20", "mod20"):   # bench.planner.dataset.SPLIT_RULES
+            raise ValueError(f"CollectConfig.split_rule must be 'rotating20' or 'mod20', got {self.split_rule!r}")
 
 
 def is_textured(index: int) -> bool:
@@ -257,6 +264,7 @@ def _claim(out: FsPath, cfg: "CollectConfig") -> None:
         raise ValueError(f"{out} holds shards but neither {CLAIM} nor manifest.json: use a new --out")
     else:
         theirs = mine
+    theirs.setdefault("split_rule", "mod20")   # folders begun before the rule was recorded used it
     if theirs != mine:
         changed = sorted(k for k in set(theirs) | set(mine) if theirs.get(k) != mine.get(k))
         raise ValueError(f"{out} was collected with another configuration (differs in {', '.join(changed)}): "
@@ -355,6 +363,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="share of samples whose tracker stands 1.8-3.2 m from the target (default 0: the shipped data set)")
     ap.add_argument("--long-wall-fraction", type=float, default=CollectConfig.long_wall_fraction,
                     help="share of single/double samples built of long thin walls like the occlusion maps' (default 0)")
+    ap.add_argument("--split-rule", choices=("rotating20", "mod20"), default=CollectConfig.split_rule,
+                    help="how the readers split the samples into train / val / test by index (default rotating20: "
+                         "each split with the whole mix of looks; mod20: the shipped checkpoints' data set, whose "
+                         "val and test samples all have the default look)")
     ap.add_argument("--comfort-weight", type=float, default=ExpertConfig.comfort_weight,
                     help="expert: extra cost per metre of a move right at an obstacle (default 0: shortest paths)")
     ap.add_argument("--comfort-m", type=float, default=ExpertConfig.comfort_m,
@@ -371,7 +383,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg = CollectConfig(samples=args.samples, seed=args.seed, workers=args.workers, shard_size=args.shard_size,
                             horizon=args.horizon, max_visible_fraction=args.max_visible_fraction,
                             near_fraction=args.near_fraction, long_wall_fraction=args.long_wall_fraction,
-                            expert=ExpertConfig(comfort_weight=args.comfort_weight, comfort_m=args.comfort_m,
+                            split_rule=args.split_rule, expert=ExpertConfig(comfort_weight=args.comfort_weight, comfort_m=args.comfort_m,
                                                 comfort_tube_m=args.comfort_tube_m))
     except ValueError as exc:
         print(f"oavat planner collect: {exc}", file=sys.stderr)

@@ -1,7 +1,11 @@
 """Evaluate planners on held-out samples of a collected data set.
 
 Per method (full diffusion model, no-box ablation, straight-line baseline, and the expert itself as
-a reference), over the samples of one split (default "test"):
+a reference), over the samples of one split (default "test"; "all": every sample, for a data set
+collected apart as a whole held-out set, e.g. with another ``--seed``), overall and by occlusion
+structure, tracker distance and look (``by_look``: default vs randomized textures and lighting;
+the shipped Planning-20k's val and test splits hold default-look samples only, its split rule
+being "mod20", see ``bench.planner.dataset``):
 
 - ``ade`` / ``fde``: mean / final waypoint distance (m) to the expert A* trajectory (same T_p
   arc-length parametrisation);
@@ -42,7 +46,7 @@ from bench.planner.scene import SceneConfig, layout_from_arrays, render_layout
 from sim.occupancy import OccupancyGrid
 
 EVAL_FIELDS = ("image", "box", "traj", "grid", "grid_origin", "tracker_pose", "target_xy", "structure", "index",
-               "room", "obstacles", "person", "near")
+               "room", "obstacles", "person", "near", "textured")
 RENDER_MIN_FRACTION = 0.2
 RENDER_MIN_PIXELS = 4
 
@@ -127,6 +131,15 @@ def measure_latency(planner: DiffusionPlanner, image: np.ndarray, box: np.ndarra
     return float(np.median(ts)), float(np.percentile(ts, 95))
 
 
+def _check_fits(planner: DiffusionPlanner, checkpoint: str, arr: dict[str, np.ndarray], data: str) -> None:
+    """ValueError naming both when the checkpoint's horizon or image size is not the data set's."""
+    cfg = planner.model.config
+    horizon, (h, w) = arr["traj"].shape[1], arr["image"].shape[1:3]
+    if cfg.horizon != horizon or (cfg.image_width, cfg.image_height) != (w, h):
+        raise ValueError(f"checkpoint {checkpoint!r} plans {cfg.horizon} waypoints on {cfg.image_width}x"
+                         f"{cfg.image_height} images, the data set {data!r} has {horizon} on {w}x{h}")
+
+
 def evaluate(data: str, full_ckpt: str | None, nobox_ckpt: str | None, split: str = "test", limit: int | None = None,
              ddim_steps: int | None = None, seed: int = 0, threads: int = 1, plots: str | None = None,
              n_plots: int = 8, render: bool = False, samples: int = 1, critic: str | None = None,
@@ -145,7 +158,7 @@ def evaluate(data: str, full_ckpt: str | None, nobox_ckpt: str | None, split: st
     sc = man["config"]["scene"]
     scene_cfg = SceneConfig(**sc)
     camera = PinholeCamera(sc["image_width"], sc["image_height"], sc["fov_diag_deg"], sc["camera_height_m"], sc["camera_pitch_deg"])
-    arr = load_arrays(data, split, EVAL_FIELDS)
+    arr = load_arrays(data, None if split == "all" else split, EVAL_FIELDS)
     if limit is not None:
         arr = {k: v[:limit] for k, v in arr.items()}
     n = len(arr["index"])
@@ -160,6 +173,7 @@ def evaluate(data: str, full_ckpt: str | None, nobox_ckpt: str | None, split: st
         if ck:
             pl = DiffusionPlanner.load(ck, num_steps=ddim_steps, samples=samples, critic=critic,
                                        sight_select=sight_select, guidance=guidance)
+            _check_fits(pl, ck, arr, data)
             steps_used = pl.num_steps   # the checkpoint's own when not given
             preds[name] = diffusion_paths(pl, arr["image"], arr["box"], seed)
             if name == "full":
@@ -186,6 +200,8 @@ def evaluate(data: str, full_ckpt: str | None, nobox_ckpt: str | None, split: st
         # trackers at a follower's distance (CollectConfig.near_fraction) and the rest
         result[name]["by_distance"] = {k: summarize([r for r, nr in zip(rows, arr["near"]) if bool(nr) == want])
                                        for k, want in (("near", True), ("far", False))}
+        result[name]["by_look"] = {k: summarize([r for r, tx in zip(rows, arr["textured"]) if bool(tx) == want])
+                                   for k, want in (("default", False), ("randomized", True))}
     result["latency_ms"] = None if latency is None else latency[0]
     result["info"] = {"n_samples": n, "split": split, "ddim_steps": steps_used, "threads": threads,
                       "samples": samples, "critic": critic, "sight_select": sight_select,
@@ -218,7 +234,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--data", required=True)
     ap.add_argument("--full", default=None, help="checkpoint of the full (box-conditioned) model")
     ap.add_argument("--nobox", default=None, help="checkpoint of the no-box ablation")
-    ap.add_argument("--split", default="test", choices=("train", "val", "test"))
+    ap.add_argument("--split", default="test", choices=("train", "val", "test", "all"),
+                    help="samples to evaluate (default test; all: the whole data set, for one collected apart)")
     ap.add_argument("--limit", type=int, default=None)
     ap.add_argument("--ddim-steps", type=int, default=None)
     ap.add_argument("--seed", type=int, default=0)

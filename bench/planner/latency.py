@@ -28,7 +28,9 @@ from typing import Any, Sequence
 import numpy as np
 
 WEIGHTS = Path(__file__).resolve().parents[2] / "algorithms" / "planning" / "weights"
-FIRST_INDEX = 19_001  # test-split samples (index % 20 == 1: held out from training) from here on
+# test-split samples of the shipped checkpoints' data set (split rule mod20: index % 20 == 1, held
+# out from their training; default look, which costs a plan the same time as a randomized one)
+FIRST_INDEX = 19_001
 
 
 def make_inputs(n: int, first_index: int = FIRST_INDEX) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -2,7 +2,9 @@
 
 AdamW, linear warm-up then cosine decay (per optimizer step), EMA of the weights (used for
 validation and stored as the inference weights), fixed index-based validation split, checkpoints
-(``last.pt`` resumable each epoch, ``best.pt`` by validation loss), ``history.json`` and ``loss.png``.
+at every validation (every ``val_every`` epochs: ``last.pt``, resumable, with the optimizer, schedule,
+EMA and torch's random state, so a resumed run draws the noise an uninterrupted one would;
+``best.pt`` by validation loss), ``history.json`` and ``loss.png``.
 Random horizontal flips (image, box cx -> 1 - cx, trajectory y -> -y) double the data: the task is
 mirror-symmetric. With ``clearance_weight`` > 0 the loss adds that weight times the mean, over
 the batch, of alpha-bar_k times the clean trajectory's clearance penalty (``bench.planner.clearance``:
@@ -97,6 +99,9 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.lr must be > 0, got {self.lr}")
         if not 0.0 <= self.ema_decay < 1.0:
             raise ValueError(f"TrainConfig.ema_decay must be in [0, 1), got {self.ema_decay}")
+        if self.max_steps is not None and (isinstance(self.max_steps, bool) or not isinstance(self.max_steps, int)
+                                           or self.max_steps < 1):
+            raise ValueError(f"TrainConfig.max_steps must be None or a positive integer, got {self.max_steps!r}")
         if self.warmup_steps < 0:
             raise ValueError(f"TrainConfig.warmup_steps must be >= 0, got {self.warmup_steps}")
         if not self.clearance_weight >= 0:
@@ -105,6 +110,23 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.clearance_margin_m must be > 0, got {self.clearance_margin_m}")
         if self.extra and self.clearance_weight > 0:
             raise ValueError("TrainConfig.extra samples carry no occupancy grid: they cannot train with clearance_weight > 0")
+
+
+# what a resumed run must share with the run it continues: the data, the model, the step
+# schedule (the restored LR scheduler counts steps of the old total) and the noise
+SAME_RUN_KEYS = ("data", "model", "epochs", "batch_size", "lr", "weight_decay", "warmup_steps", "max_steps",
+                 "ema_decay", "flip", "train_limit", "seed", "clearance_weight", "clearance_margin_m", "extra",
+                 "extra_repeat", "init")
+
+
+def _check_same_run(theirs: dict[str, Any], mine: dict[str, Any], last: FsPath) -> None:
+    """ValueError naming the options in which a ``--resume`` run differs from the run in ``last``."""
+    norm = lambda v: json.loads(json.dumps(v))   # tuples -> lists, as history.json holds them
+    changed = [k for k in SAME_RUN_KEYS if k in theirs and norm(theirs[k]) != norm(mine.get(k))]
+    if changed:
+        raise ValueError(f"--resume: {last} was written by a run with other {', '.join(changed)} "
+                         f"({', '.join(f'{k}={theirs[k]!r}' for k in changed)}); resume with the same options "
+                         "or use another --out")
 
 
 class EMA:
@@ -299,7 +321,11 @@ def train(cfg: TrainConfig, progress: Callable[[str], None] = print) -> dict[str
     last = out / "last.pt"
     if cfg.resume and last.exists():
         blob = read_checkpoint(last)
-        ts = blob["train_state"]
+        ts = blob.get("train_state")
+        if not isinstance(ts, dict):
+            raise ValueError(f"--resume: {last} holds no training state (an exported or best.pt checkpoint?); "
+                             "resume only from the last.pt a run wrote, or start afresh with --init")
+        _check_same_run(json.loads(ts["history_json"]).get("config", {}), history["config"], last)
         try:
             model.load_state_dict(ts["raw_model"])
         except RuntimeError as exc:  # another architecture (e.g. --nobox against a box model's run)
@@ -309,6 +335,8 @@ def train(cfg: TrainConfig, progress: Callable[[str], None] = print) -> dict[str
         opt.load_state_dict(ts["optimizer"])
         sched.load_state_dict(ts["lr_scheduler"])
         ema.load_state_dict(ts["ema"])
+        if "torch_rng" in ts:   # runs saved before session 41 lack it: their noise restarts from the seed's
+            torch.set_rng_state(ts["torch_rng"])
         step, start_epoch, best = int(ts["step"]), int(ts["epoch"]) + 1, float(ts["best"])
         history = json.loads(ts["history_json"])
         for key in ("clearance", "val_clearance"):
@@ -376,7 +404,8 @@ def train(cfg: TrainConfig, progress: Callable[[str], None] = print) -> dict[str
             best = vl if math.isfinite(vl) else best
             save_checkpoint(out / "best.pt", model, weights=ema.shadow, meta=meta)
         ts = {"raw_model": model.state_dict(), "optimizer": opt.state_dict(), "lr_scheduler": sched.state_dict(),
-              "ema": ema.state_dict(), "step": step, "epoch": epoch, "best": best, "history_json": json.dumps(history)}
+              "ema": ema.state_dict(), "step": step, "epoch": epoch, "best": best, "history_json": json.dumps(history),
+              "torch_rng": torch.get_rng_state()}
         save_checkpoint(last, model, weights=ema.shadow, train_state=ts, meta=meta)
         (out / "history.json").write_text(json.dumps(history, indent=1))
         try:

@@ -1,7 +1,9 @@
 """Collector rules on real renders: occluded targets, A* paths clear of obstacles, format, seeding."""
+import io
 import math
 
 import numpy as np
+import pytest
 
 from algorithms.planning.camera import PinholeCamera
 from algorithms.planning.geometry import body_to_world, world_to_body
@@ -101,8 +103,51 @@ def test_seeded_and_worker_independent(small_dataset, tmp_path):
 
 
 def test_splits_are_disjoint():
-    s = split_of(np.arange(100))
-    assert (s == "val").sum() == 5 and (s == "test").sum() == 5 and (s == "train").sum() == 90
+    for rule in ("rotating20", "mod20"):
+        s = split_of(np.arange(100), rule)
+        assert (s == "val").sum() == 5 and (s == "test").sum() == 5 and (s == "train").sum() == 90
+
+
+def test_every_split_holds_the_collectors_mix_of_looks_and_structures():
+    """The default rule's held-out splits have the data set's 60 % randomized looks and its three
+    structures; the legacy rule (the shipped checkpoints' data set) gives them default looks only."""
+    index = np.arange(20000)
+    textured = np.array([is_textured(int(i)) for i in index])
+    structure = np.array([structure_of(int(i)) for i in index])
+    s = split_of(index)
+    for split in ("val", "test", "train"):
+        assert textured[s == split].mean() == pytest.approx(0.6, abs=0.01)
+        for name in ("single", "double", "corridor"):
+            assert (structure[s == split] == name).mean() == pytest.approx(1 / 3, abs=0.01)
+    legacy = split_of(index, "mod20")
+    assert not textured[legacy == "val"].any() and not textured[legacy == "test"].any()
+    with pytest.raises(ValueError, match="split rule"):
+        split_of(index, "random")
+
+
+def test_the_manifest_records_the_split_rule_and_a_legacy_one_reads_as_mod20(tmp_path):
+    import json
+    from bench.planner.dataset import DatasetError, split_rule_of
+    collect(CollectConfig(samples=3, workers=1, seed=5, split_rule="mod20"), tmp_path, progress=lambda s: None)
+    man = read_manifest(tmp_path)
+    assert split_rule_of(man) == "mod20"
+    del man["config"]["split_rule"]                     # a manifest written before the rule was recorded
+    assert split_rule_of(man) == "mod20"
+    (tmp_path / "manifest.json").write_text(json.dumps(man))
+    (tmp_path / "collect-config.json").unlink()
+    collect(CollectConfig(samples=3, workers=1, seed=5, split_rule="mod20"), tmp_path, progress=lambda s: None)
+    with pytest.raises(ValueError, match="split_rule"):  # resuming it under the new default is refused
+        collect(CollectConfig(samples=3, workers=1, seed=5), tmp_path, progress=lambda s: None)
+    # a truncated shard or one without a field is named, not a zipfile / KeyError traceback
+    shard = tmp_path / read_manifest(tmp_path)["shards"][0]["file"]
+    data = shard.read_bytes()
+    shard.write_bytes(data[: len(data) // 2])
+    with pytest.raises(DatasetError, match="shard_00000.npz is unreadable"):
+        load_arrays(tmp_path, "train")
+    with np.load(io.BytesIO(data)) as z:
+        np.savez(shard, **{k: z[k] for k in z.files if k != "image"})
+    with pytest.raises(DatasetError, match=r"lacks the fields \['image'\]"):
+        load_arrays(tmp_path, "train")
 
 
 def test_far_samples_do_not_depend_on_the_near_fraction():

@@ -3,6 +3,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from algorithms.planning.model import PlannerModelConfig
 from algorithms.planning.planner import DiffusionPlanner
@@ -63,21 +64,51 @@ def test_fine_tuning_from_a_checkpoint_with_extra_samples(small_dataset, tmp_pat
     assert "use_box=True" in capsys.readouterr().err
 
 
+class _Interrupted(Exception):
+    pass
+
+
+def _interrupt_in_epoch_2(line: str) -> None:
+    if line.startswith("epoch 2/"):   # after epoch 1's checkpoint, during epoch 2's first step
+        raise _Interrupted(line)
+
+
+def _weights(path):
+    from algorithms.planning.checkpoint import load_checkpoint
+    return load_checkpoint(path)[0].state_dict()
+
+
 def test_resume_and_eval_json(small_dataset, tmp_path, capsys):
     root, _ = small_dataset
     common = dict(data=str(root), model=TINY, batch_size=8, train_limit=16, val_limit=4, log_every=1, threads=1)
-    train(TrainConfig(out=str(tmp_path / "full"), epochs=1, **common), progress=lambda s: None)
+    with pytest.raises(_Interrupted):
+        train(TrainConfig(out=str(tmp_path / "full"), epochs=2, **common), progress=_interrupt_in_epoch_2)
     hist = train(TrainConfig(out=str(tmp_path / "full"), epochs=2, resume=True, **common), progress=lambda s: None)
     assert hist["step"] == [1, 2, 3, 4] and len(hist["val_loss"]) == 2  # epoch 2 continued from epoch 1
+    # the resumed run ends where an uninterrupted one does: the same noise, schedule and EMA
+    train(TrainConfig(out=str(tmp_path / "whole"), epochs=2, **common), progress=lambda s: None)
+    resumed, whole = _weights(tmp_path / "full" / "last.pt"), _weights(tmp_path / "whole" / "last.pt")
+    assert all(torch.equal(resumed[k], whole[k]) for k in whole)
+    # a resume with another schedule, or from a checkpoint without training state, is refused
+    with pytest.raises(ValueError, match="epochs=2"):
+        train(TrainConfig(out=str(tmp_path / "full"), epochs=4, resume=True, **common), progress=lambda s: None)
+    (tmp_path / "exported").mkdir()
+    (tmp_path / "exported" / "last.pt").write_bytes((tmp_path / "whole" / "best.pt").read_bytes())
+    with pytest.raises(ValueError, match="no training state"):
+        train(TrainConfig(out=str(tmp_path / "exported"), epochs=2, resume=True, **common), progress=lambda s: None)
+    with pytest.raises(ValueError, match="max_steps"):
+        TrainConfig(data=str(root), out=str(tmp_path / "x"), max_steps=0)
     nobox = PlannerModelConfig(**{**TINY.to_dict(), "use_box": False})
     train(TrainConfig(out=str(tmp_path / "nobox"), epochs=1, **{**common, "model": nobox}), progress=lambda s: None)
     assert DiffusionPlanner.load(tmp_path / "nobox" / "best.pt").uses_box is False
 
     rc = planner_eval.main(["--data", str(root), "--full", str(tmp_path / "full" / "best.pt"),
-                            "--nobox", str(tmp_path / "nobox" / "best.pt"), "--split", "train", "--limit", "12",
+                            "--nobox", str(tmp_path / "nobox" / "best.pt"), "--split", "all", "--limit", "12",
                             "--plots", str(tmp_path / "plots"), "--render", "--json"])
     assert rc == 0
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["info"]["split"] == "all" and res["info"]["n_samples"] == 12   # every split's samples
+    assert set(res["full"]["by_look"]) == {"default", "randomized"}
     for name in ("full", "nobox", "straight"):
         assert set(res[name]) >= {"ade", "fde", "collision_rate", "visible_at_end"}
         assert all(np.isfinite(res[name][k]) for k in ("ade", "fde", "collision_rate", "visible_at_end"))

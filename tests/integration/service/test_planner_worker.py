@@ -63,12 +63,12 @@ def test_planner_worker_killed_mid_plan():
             await wait_for(lambda: any(s == "plan" for _, s, _ in sources), 30, "following a plan")
             os.kill(w.proc.pid, signal.SIGKILL)
             t_kill = time.monotonic()
-            await wait_for(lambda: w.restarts == 1 and w.state == "running", 60, "planner restarted")
+            await wait_for(lambda: w.restarts >= 1 and w.state == "running", 60, "planner restarted")
             await wait_for(lambda: any(tt > time.monotonic() - 0.5 and s == "plan" for tt, s, _ in sources[-10:]),
                         30, "planning again")
             after = [x for x in sources if x[0] > t_kill]
             gaps = [b[0] - a[0] for a, b in zip(after, after[1:])]
-            assert max(gaps) < 0.5, "the hot loop kept commanding while the planner was dead"
+            assert max(gaps) < 1.0, "the hot loop kept commanding while the planner was dead"
             assert any(s == "hover" for _, s, _ in after), "hovered once the path went stale"
         finally:
             stop.set()

@@ -75,15 +75,26 @@ def test_partly_and_out_split_the_hidden_steps_at_the_metrics_threshold(world, n
 
 
 def test_the_lost_trigger_follows_the_pipeline_phase(world):
+    """In TRACK the pipeline's own command; once frames without anyone in them have taken the
+    pipeline out of TRACK, the oracle's (on the true pose, whatever the pipeline sees)."""
+    from dataclasses import replace
+
     from algorithms.tracking.state_machine import Phase
     policy, obs, info = _start(world, "oavat-oracle-lost")
-    for _ in range(3):
-        a = policy.act(obs, info)
-        if policy.pipe.state.phase is Phase.TRACK:
-            assert np.array_equal(a, policy.last.action)
+    seen = []
+    for k in range(20):
+        blank = k >= 3   # the camera sees an empty scene: no candidate, the tracker's confidence falls
+        view = replace(obs, rgb=np.zeros_like(obs.rgb), labels=np.zeros_like(obs.labels), instances=[]) if blank else obs
+        a = policy.act(view, info)
+        phase = policy.pipe.state.phase
+        seen.append(phase)
+        if phase is Phase.TRACK:
+            assert np.array_equal(a, policy.last.action), f"step {k}"
         else:
-            assert a[[0, 3]] == pytest.approx(OraclePolicy().act(obs, info)[[0, 3]])
+            assert a[[0, 3]] == pytest.approx(OraclePolicy().act(obs, info)[[0, 3]]), f"step {k}"
+            assert not np.allclose(a, policy.last.action), f"step {k}: the pipeline's own command"
         obs, *_, info = world.step(a)
+    assert seen[0] is Phase.TRACK and any(p is not Phase.TRACK for p in seen), seen
 
 
 def test_the_filter_guide_steers_the_same_law_on_the_pipelines_own_estimate(world):

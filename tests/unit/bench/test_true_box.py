@@ -100,3 +100,9 @@ def test_the_world_tuned_planners_are_named_configurations_with_their_own_checkp
         from bench.trackers import planner_checkpoint
         assert planner_checkpoint(variant).name == file
 
+
+
+def test_the_sight_selection_is_on_by_default_and_off_in_a_named_configuration():
+    assert make_tracker("oavat")._planner_factory(0.1).planner.sight_select is True
+    hook = make_tracker("oavat-no-sight-select")._planner_factory(0.1)
+    assert hook.planner.sight_select is False and hook.planner.critic is not None   # the critic still selects
