@@ -2,7 +2,7 @@
 
 It composes the separable stages, which the service runs one per process:
 
-- :class:`~algorithms.perception.stage.DetectionStage` (Seg + Desc + Eq. 4 matching + Eq. 9
+- :class:`~algorithms.perception.stage.DetectionStage` (Seg + Desc + Eq. 4 matching + Eq. 5
   enhancement): ``detect(image, aux) -> Detections``, ``match(...)``, ``enhance(...)``.
 - :class:`~algorithms.tracking.stage.TrackingStage` (correlation-filter tracker +
   confidence-aware Kalman): ``acquire(image, box)``, ``track(image, dt)``, ``coast(dt)``;

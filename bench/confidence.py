@@ -2,7 +2,7 @@
 
     oavat bench confidence --maps parking_lot,urban_city,complex_room --seed 5000 --episodes 10 --json
 
-The confidence-aware Kalman filter (Eq. 8) only helps if c_t falls when the box goes off the
+The confidence-aware Kalman filter (Eq. 9) only helps if c_t falls when the box goes off the
 target. This flies the full pipeline (`--tracker`, default ``oavat``) closed loop, lock-step, and
 at every step that ends in TRACK records the correlation filter's peak-to-sidelobe ratio (PSR),
 its appearance term (prototype similarity of the raw tracker box), the step's c_t, and whether

@@ -41,7 +41,11 @@ car_f mostly asks "does it fly forward"; read it with that in mind.
 (SHWplus/OA-VAT): the quadrant of the *pipeline's box* centre equals the quadrant of the GT centre
 (left = cx < W/2, top = cy < H/2; no dead zone). Pipeline box: the TRACK box, else the Kalman
 prediction (PREDICT/PLAN), else none (counted, wrong; the authors' script carries the last box
-forward instead). **quadrant_action**: the sign pattern of the action against the GT quadrant
+forward instead). The authors score UAVDT this way (from its per-frame annotation files, where we
+read the SOT ``*_gt.txt``), but VOT and DTB70 with ``eval_region_with_nan_policy``:
+**quadrant_nan_policy** is that one: the quadrant frames as above plus every frame whose ground
+truth is empty or NaN (the target absent; zero-size boxes stay skipped), which counts as correct
+iff the pipeline is not in TRACK there (it has not taken something else for the target). **quadrant_action**: the sign pattern of the action against the GT quadrant
 relative to the image centre: frames with |ex| > dead_zone and |(H/2 - g.cy)/(H/2)| > dead_zone count;
 correct iff the horizontal action (as for CAR) points to the GT's side and v_vertical points up for
 a GT above the centre and down below it. Because our vertical set point is 0.62 H, targets between
@@ -269,7 +273,7 @@ def make_segmenter(cfg: EvalConfig):
 @dataclass
 class FrameRecord:
     index: int
-    valid: bool
+    valid: bool              # scored: a valid ground-truth box, and not the reference frame
     gt: np.ndarray
     phase: str
     box: np.ndarray | None
@@ -280,6 +284,7 @@ class FrameRecord:
     car_f: Optional[bool]
     quadrant: Optional[bool]
     quadrant_action: Optional[bool]
+    quadrant_nan_policy: Optional[bool] = None
 
 
 @dataclass
@@ -295,8 +300,9 @@ class SequenceResult:
         valid = [f for f in self.frames if f.valid]
         out: dict[str, Any] = {"layout": self.layout, "frames": len(self.frames), "valid_frames": len(valid),
                                "size": list(self.size), "reference": self.reference}
-        for key in ("car", "car_v", "car_f", "quadrant", "quadrant_action"):
-            r, c, n = _rate([getattr(f, key) for f in valid])
+        for key in ("car", "car_v", "car_f", "quadrant", "quadrant_action", "quadrant_nan_policy"):
+            # the NaN policy also scores the absent frames, which are never "valid"
+            r, c, n = _rate([getattr(f, key) for f in (self.frames if key == "quadrant_nan_policy" else valid)])
             out[key] = None if r is None else round(r, 4)
             out[f"{key}_n"] = n
         ious = np.array([f.iou for f in valid], dtype=np.float64) if valid else np.zeros(0)
@@ -327,6 +333,19 @@ def _read_reference(path: str) -> np.ndarray:
     if bgr is None:
         raise SequenceError(f"--reference: cannot read image {p}")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def _check_reference(path: str, segmenter: Any, progress) -> None:
+    """Before any sequence runs: SequenceError if the segmenter finds several equally likely
+    targets in the ``--reference`` image (every sequence would fail on it); a note on stderr
+    if it finds none (the whole image is then the target)."""
+    from algorithms.perception.prototype import AmbiguousTargetError, NoTargetError, select_target
+    try:
+        select_target(segmenter.segment(_read_reference(path)))
+    except AmbiguousTargetError as exc:
+        raise SequenceError(f"--reference {path}: {exc} (eval-video takes no box: crop it)") from exc
+    except NoTargetError:
+        progress(f"note: --reference {path}: the segmenter finds no candidate in it; the whole image is the target")
 
 
 def evaluate_sequence(seq: Sequence, cfg: EvalConfig, segmenter: Any, progress=None) -> SequenceResult:
@@ -373,7 +392,7 @@ def evaluate_sequence(seq: Sequence, cfg: EvalConfig, segmenter: Any, progress=N
                                         augment=pcfg.augment)
                 ref_desc += " (whole image: no candidate found in it)"
             except AmbiguousTargetError as exc:
-                raise SequenceError(f"--reference {cfg.reference}: {exc}; crop the image to the target") from exc
+                raise SequenceError(f"--reference {cfg.reference}: {exc} (eval-video takes no box: crop it)") from exc
             except ValueError as exc:  # e.g. a ground-truth box that lies outside the frame
                 raise SequenceError(f"{seq.name}: cannot build the prototype on frame {i} ({ref_desc}): {exc}") from exc
             pipeline = OAVATPipeline(pcfg, proto, segmenter, descriptor)
@@ -391,6 +410,9 @@ def evaluate_sequence(seq: Sequence, cfg: EvalConfig, segmenter: Any, progress=N
             rec.car_f = forward_frame(gt, r.action, size, pcfg.follow.desired_height_frac, cfg.size_dead_zone)
             rec.quadrant = pbox is not None and quadrant_id(pbox, size) == quadrant_id(gt, size)
             rec.quadrant_action = quadrant_action_frame(gt, r.action, size, cfg.dead_zone)
+            rec.quadrant_nan_policy = rec.quadrant
+        elif seq.absent is not None and seq.absent[i] and not (cfg.reference is None and i == first):
+            rec.quadrant_nan_policy = phase != "track"
         res.frames.append(rec)
         if progress is not None and (i + 1) % 100 == 0:
             progress(f"  {seq.name}: frame {i + 1}/{n_total}")
@@ -402,7 +424,8 @@ def evaluate_sequence(seq: Sequence, cfg: EvalConfig, segmenter: Any, progress=N
 
 def summarize(per_seq: dict[str, dict[str, Any]]) -> dict[str, Any]:
     avg: dict[str, Any] = {}
-    for key in ("car", "car_v", "car_f", "quadrant", "quadrant_action", "iou", "success", "auc", "prec20"):
+    for key in ("car", "car_v", "car_f", "quadrant", "quadrant_action", "quadrant_nan_policy", "iou", "success",
+                "auc", "prec20"):
         vals = [s[key] for s in per_seq.values() if s.get(key) is not None]
         avg[key] = round(float(np.mean(vals)), 4) if vals else None
     avg["sequences"] = len(per_seq)
@@ -415,13 +438,14 @@ def summarize(per_seq: dict[str, dict[str, Any]]) -> dict[str, Any]:
 def write_frames_csv(res: SequenceResult, path: Path) -> None:
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["frame", "valid", "gt_cx", "gt_cy", "gt_w", "gt_h", "phase", "box_cx", "box_cy", "box_w", "box_h",
+        w.writerow(["frame", "scored", "gt_cx", "gt_cy", "gt_w", "gt_h", "phase", "box_cx", "box_cy", "box_w", "box_h",
                     "v_forward", "v_lateral", "v_vertical", "yaw_rate", "iou", "car", "car_v", "car_f",
-                    "quadrant", "quadrant_action"])
+                    "quadrant", "quadrant_action", "quadrant_nan_policy"])
         for f in res.frames:
             b = [""] * 4 if f.box is None else [f"{v:.2f}" for v in f.box]
             g = [f"{v:.2f}" for v in f.gt]
-            flags = ["" if v is None else int(v) for v in (f.car, f.car_v, f.car_f, f.quadrant, f.quadrant_action)]
+            flags = ["" if v is None else int(v) for v in (f.car, f.car_v, f.car_f, f.quadrant, f.quadrant_action,
+                                                           f.quadrant_nan_policy)]
             w.writerow([f.index, int(f.valid), *g, f.phase, *b, *[f"{v:.4f}" for v in f.action],
                         "" if f.iou is None else f"{f.iou:.4f}", *flags])
 
@@ -471,8 +495,8 @@ def _fmt(v: Any, pct: bool = True) -> str:
 
 
 def format_table(per_seq: dict[str, dict[str, Any]], avg: dict[str, Any], diagnostic: bool) -> str:
-    head = f"{'sequence':<24} {'frames':>6} {'CAR%':>6} {'CARv%':>6} {'CARf%':>6} {'quad%':>6} {'qAct%':>6} " \
-           f"{'IoU':>6} {'SR50%':>6} {'AUC':>6}  phases d/t/p/pl"
+    head = f"{'sequence':<24} {'frames':>6} {'CAR%':>6} {'CARv%':>6} {'CARf%':>6} {'quad%':>6} {'qNaN%':>6} " \
+           f"{'qAct%':>6} {'IoU':>6} {'SR50%':>6} {'AUC':>6}  phases d/t/p/pl"
     lines = []
     if diagnostic:
         lines.append("*** DIAGNOSTIC: --segmenter gt-noisy feeds the ground truth to the pipeline; "
@@ -481,12 +505,14 @@ def format_table(per_seq: dict[str, dict[str, Any]], avg: dict[str, Any], diagno
     for name, s in per_seq.items():
         ph = s["phases"]
         lines.append(f"{name[:24]:<24} {s['frames']:>6} {_fmt(s['car']):>6} {_fmt(s['car_v']):>6} "
-                     f"{_fmt(s['car_f']):>6} {_fmt(s['quadrant']):>6} {_fmt(s['quadrant_action']):>6} "
+                     f"{_fmt(s['car_f']):>6} {_fmt(s['quadrant']):>6} {_fmt(s['quadrant_nan_policy']):>6} "
+                     f"{_fmt(s['quadrant_action']):>6} "
                      f"{_fmt(s['iou'], False):>6} {_fmt(s['success']):>6} {_fmt(s['auc'], False):>6}  "
                      f"{ph['detect']}/{ph['track']}/{ph['predict']}/{ph['plan']}")
     lines.append("-" * len(head))
     lines.append(f"{'average':<24} {avg['frames']:>6} {_fmt(avg['car']):>6} {_fmt(avg['car_v']):>6} "
-                 f"{_fmt(avg['car_f']):>6} {_fmt(avg['quadrant']):>6} {_fmt(avg['quadrant_action']):>6} "
+                 f"{_fmt(avg['car_f']):>6} {_fmt(avg['quadrant']):>6} {_fmt(avg['quadrant_nan_policy']):>6} "
+                 f"{_fmt(avg['quadrant_action']):>6} "
                  f"{_fmt(avg['iou'], False):>6} {_fmt(avg['success']):>6} {_fmt(avg['auc'], False):>6}")
     return "\n".join(lines)
 
@@ -547,11 +573,21 @@ def main(argv: Optional[list[str]] = None) -> int:
         inputs = expand_inputs(args.inputs, args.layout)
         if args.gt and len(inputs) > 1:
             raise SequenceError(f"--gt applies to one sequence, but {len(inputs)} were given")
-        seqs = [load_sequence(p, lay, args.gt, args.fps) for p, lay in inputs]
+        seqs, load_errors = [], {}
+        for p, lay in inputs:
+            try:
+                seqs.append(load_sequence(p, lay, args.gt, args.fps))
+            except SequenceError as exc:   # one bad ground-truth file loses its sequence, not the others
+                if len(inputs) == 1:
+                    raise
+                load_errors[p.stem if p.is_file() else p.name] = str(exc)
+                print(f"oavat eval-video: error: {exc}", file=sys.stderr)
         names = [s.name for s in seqs]
         if len(set(names)) != len(names):
             raise SequenceError(f"duplicate sequence names: {names}")
         segmenter = make_segmenter(cfg)
+        if args.reference is not None and cfg.segmenter != "gt-noisy":
+            _check_reference(args.reference, segmenter, progress)
     except (SequenceError, ValueError, FileNotFoundError, ImportError, ORTrackUnavailable) as exc:
         print(f"oavat eval-video: error: {exc}", file=sys.stderr)
         return 2
@@ -568,7 +604,7 @@ def main(argv: Optional[list[str]] = None) -> int:
             print(f"oavat eval-video: error: cannot create --out {out}: {exc.strerror or exc}", file=sys.stderr)
             return 2
     per_seq: dict[str, dict[str, Any]] = {}
-    errors: dict[str, str] = {}
+    errors: dict[str, str] = dict(load_errors)
     for k, seq in enumerate(seqs, 1):
         progress(f"[{k}/{len(seqs)}] {seq.name} ({seq.layout}, {len(seq)} frames, "
                  f"{int(seq.valid.sum())} valid GT)")

@@ -50,7 +50,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     p.add_argument("--descriptor", default="hsv", choices=list(DESCRIPTORS))
     p.add_argument("--descriptor-weights", default="")
     p.add_argument("--no-augment", action="store_true", help="no flip augmentation (ablation)")
-    args = p.parse_args(argv)
+    args = p.parse_intermixed_args(argv)   # images may come before and after the options
     box = None
     if args.box:
         try:
@@ -90,9 +90,13 @@ def main(argv: Optional[list[str]] = None) -> int:
 
     try:
         proto = build_prototype(rgb0, _EachImageItsTarget(segmenter), descriptor, box=box, aux=cut0,
-                                augment=not args.no_augment, extra_views=(lambda _ref: extra) if extra else None)
+                                augment=not args.no_augment, extra_views=(lambda _ref: extra) if extra else None,
+                                views_required=True)
     except (AmbiguousTargetError, NoTargetError) as exc:  # the image is fine, the target is not clear
-        print(f"oavat prototype: {args.images[0]}: {exc}", file=sys.stderr)
+        view = getattr(exc, "view", None)
+        image = args.images[0] if view is None else args.images[1 + view]
+        hint = "" if view is None else " (an extra view: give a cut-out PNG whose alpha is the target, or leave it out)"
+        print(f"oavat prototype: {image}: {exc}{hint}", file=sys.stderr)
         return 3
     except ValueError as exc:
         print(f"oavat prototype: {exc}", file=sys.stderr)

@@ -45,13 +45,20 @@ def decode_reference(payload: bytes) -> tuple[np.ndarray, Any]:
     """Reference image bytes (PNG/JPEG) -> (RGB (H, W, 3) uint8, Candidate or None).
 
     A PNG with an alpha channel is a cut-out: alpha > 0 is the target's mask, so no segmenter
-    is needed (the simulator's reference images are made this way). Raises ValueError on bytes
-    that are not an image.
+    is needed (the simulator's reference images are made this way). Any other image is turned
+    upright by its EXIF orientation (a phone's portrait photo), as OpenCV's colour decode does;
+    16-bit images are reduced to 8 bits. Raises ValueError on bytes that are not an image.
     """
     data = np.frombuffer(payload, dtype=np.uint8)
     img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
     if img is None:
         raise ValueError(f"reference image could not be decoded ({len(payload)} bytes; PNG or JPEG expected)")
+    if img.ndim == 2 or img.shape[2] != 4:   # no alpha: decode again, applying the EXIF orientation
+        img = cv2.imdecode(data, cv2.IMREAD_COLOR)
+    elif img.dtype == np.uint16:
+        img = (img >> 8).astype(np.uint8)
+    if img.dtype != np.uint8:
+        raise ValueError(f"reference image has {img.dtype} pixels; 8- or 16-bit PNG or JPEG expected")
     if img.ndim == 2:
         img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
     target = None

@@ -3,7 +3,7 @@
 Per frame (latest wins): segment the target's category, describe every candidate, match it to
 the online prototype (Eq. 4, near the predicted box first when the target is lost) and publish
 `Detections`. Off the hot path, for the frames the tracking worker tracked confidently, it runs
-the gated prototype EMA (Eq. 9) and publishes each accepted `PrototypeUpdate`; the people seen
+the gated prototype EMA (Eq. 5) and publishes each accepted `PrototypeUpdate`; the people seen
 beside the tracked target there teach its distractor memory, which keeps them out of `best` and
 out of the EMA (the tracking worker's pipeline keeps a memory of its own, taught the same way).
 The reference image arrives on the `detect/target` queryable (the service forwards it).

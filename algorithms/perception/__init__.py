@@ -1,1 +1,1 @@
-"""Perception: category segmenters, instance descriptors, prototype (Eqs. 2-4, 9)."""
+"""Perception: category segmenters, instance descriptors, prototype (Eqs. 2-5)."""

@@ -1,4 +1,4 @@
-"""Online prototype enhancement (paper Eq. 9), with a safety gate.
+"""Online prototype enhancement (paper Eq. 5), with a safety gate.
 
     f~' <- beta f~' + (1 - beta) f^_tar,   beta = 0.8
 
@@ -16,8 +16,11 @@ off by default: with the HSV descriptor the target's similarity to its own offli
 falls to 0.55-0.6 under the simulator's randomised light (5th percentile, `oavat bench
 prototype`), so an anchor at 0.7 also froze legitimate adaptation (closed loop: SR 8/24 vs 12/24).
 Modes: ``none`` (frozen), ``average`` (running mean of all accepted features incl.
-the initial prototype), ``ema``. The stored prototype is re-normalised after each update
-so Eq. 4 stays a cosine. Pure, microseconds, not thread-safe (one owner).
+the initial prototype), ``ema``. The stored prototype is re-normalised after each update, a
+deviation from the literal Eq. 5 (whose blend shrinks in norm when the features disagree, so that
+each later feature weighs more than 1 - beta): every accepted feature then moves the prototype
+by the same share, and the gates' dot products with it are cosines. Pure, microseconds, not
+thread-safe (one owner).
 """
 
 from __future__ import annotations
@@ -101,7 +104,7 @@ class PrototypeUpdater:
 
     @staticmethod
     def ema_step(proto: np.ndarray, feat: np.ndarray, beta: float) -> np.ndarray:
-        """Eq. 9 exactly (no normalisation): ``beta * proto + (1 - beta) * feat``."""
+        """Eq. 5 exactly (no normalisation): ``beta * proto + (1 - beta) * feat``."""
         return beta * np.asarray(proto, dtype=np.float64) + (1.0 - beta) * np.asarray(feat, dtype=np.float64)
 
     def propose(self, feature: np.ndarray, distractor_similarity: float | None = None,

@@ -41,7 +41,7 @@ class NoTargetError(ValueError):
 
 
 class AmbiguousTargetError(ValueError):
-    """Several reference candidates are about equally likely; pass ``box=[cx, cy, w, h]``."""
+    """Several reference candidates are about equally likely; name the target's box or crop the image."""
 
     def __init__(self, message: str, boxes: list[list[float]]) -> None:
         super().__init__(message)
@@ -149,19 +149,21 @@ def select_target(candidates: Sequence[Candidate], box: np.ndarray | None = None
         boxes = [candidates[i].box.round(1).tolist() for i in order]
         raise AmbiguousTargetError(
             f"{len(candidates)} candidates in the reference image and none dominates "
-            f"(score*area {weight[order[0]]:.0f} vs {weight[order[1]]:.0f}); pass box=[cx, cy, w, h], "
-            f"candidates: {boxes}", boxes)
+            f"(score*area {weight[order[0]]:.0f} vs {weight[order[1]]:.0f}); name the target's box "
+            f"(cx, cy, w, h px) or crop the image to it; candidates: {boxes}", boxes)
     return candidates[int(order[0])]
 
 
 def build_prototype(reference_rgb: np.ndarray, segmenter: Segmenter | None, descriptor: Descriptor, *,
                     box: np.ndarray | None = None, aux: Any = None, augment: bool = True,
-                    extra_views: ExtraViews | None = None) -> Prototype:
+                    extra_views: ExtraViews | None = None, views_required: bool = False) -> Prototype:
     """Offline prototype of the target in ``reference_rgb`` (H, W, 3) uint8.
 
     ``segmenter`` may be None only when ``box`` is given. ``augment`` adds the
     h/v flips (the ablation switch). ``extra_views(reference) -> [image | (image, aux)]``
-    supplies generated views, each segmented and flipped like the reference.
+    supplies generated views, each segmented and flipped like the reference; a view without
+    one clear target is skipped (logged) unless ``views_required``, when its NoTargetError /
+    AmbiguousTargetError is raised with ``view`` (its 0-based index among the views) set.
     Blocking (descriptor forward passes).
     """
     validate_image(reference_rgb, "reference_rgb")
@@ -177,7 +179,7 @@ def build_prototype(reference_rgb: np.ndarray, segmenter: Segmenter | None, desc
             aug_feats.append(descriptor.describe(img, [c])[0])
     n_views = 0
     if extra_views is not None:
-        for view in extra_views(reference_rgb):
+        for k, view in enumerate(extra_views(reference_rgb)):
             img, vaux = view if isinstance(view, tuple) else (view, None)
             validate_image(img, "extra view")
             if segmenter is None:
@@ -185,7 +187,10 @@ def build_prototype(reference_rgb: np.ndarray, segmenter: Segmenter | None, desc
             try:
                 c = select_target(segmenter.segment(img, vaux))
             except (NoTargetError, AmbiguousTargetError) as exc:
-                log.warning("skipping a generated view: %s", exc)
+                if views_required:
+                    exc.view = k
+                    raise
+                log.warning("skipping extra view %d: %s", k + 1, exc)
                 continue
             n_views += 1
             aug_feats.append(descriptor.describe(img, [c])[0])

@@ -1,5 +1,5 @@
 """The detection stage of the OA-VAT loop: Seg + Desc of a frame, prototype matching (Eq. 4)
-and the gated online enhancement (Eq. 9), with the distractor memory that vetoes look-alikes.
+and the gated online enhancement (Eq. 5), with the distractor memory that vetoes look-alikes.
 
 :class:`DetectionStage` owns the online prototype; the lock-step pipeline
 (:class:`algorithms.pipeline.OAVATPipeline`) and the service's detection worker
@@ -161,7 +161,7 @@ class DetectionStage:
 
     def enhance(self, feature: np.ndarray, det: Detections | None, box: np.ndarray,
                 target_index: int | None) -> UpdateDecision:
-        """Gated Eq. 9 with the frame's other candidates as distractors / occluders; never from a
+        """Gated Eq. 5 with the frame's other candidates as distractors / occluders; never from a
         feature that the distractor memory explains (gated mode)."""
         if self.updater.config.gated and self.updater.config.mode != "none":
             f = np.asarray(feature, dtype=np.float64).reshape(1, -1)

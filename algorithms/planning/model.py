@@ -227,7 +227,7 @@ class TrajectoryDiffusion(nn.Module):
     # -- training
     def loss(self, images: torch.Tensor, boxes: torch.Tensor | None, traj_m: torch.Tensor,
              generator: torch.Generator | None = None) -> torch.Tensor:
-        """Epsilon-prediction MSE (paper Eq. 8). traj_m (B, T, 2) body-frame metres."""
+        """Epsilon-prediction MSE (paper Eq. 11). traj_m (B, T, 2) body-frame metres."""
         return self.loss_terms(images, boxes, traj_m, generator)[0]
 
     def loss_terms(self, images: torch.Tensor, boxes: torch.Tensor | None, traj_m: torch.Tensor,

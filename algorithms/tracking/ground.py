@@ -17,7 +17,7 @@ module filters *where on the ground* the target is:
   sight, both growing with range: a range from a box height is good to ~``range_noise_frac``, a
   bearing from the box column far better (``lateral_noise_frac``), so a target crossing the view
   gets its velocity within a few frames. In ``confidence`` mode both grow with the paper's
-  sigma^2(c_t) (Eq. 8): ``R = Rot diag(s_along^2, s_across^2) Rot^T (1 + conf_gain sigma^2(c))``
+  sigma^2(c_t) (Eq. 9): ``R = Rot diag(s_along^2, s_across^2) Rot^T (1 + conf_gain sigma^2(c))``
   with ``s_along = noise_floor_m + range_noise_frac * range``, ``s_across = noise_floor_m / 2 +
   lateral_noise_frac * range``; ``linear`` mode drops the confidence term (the linear-KF ablation).
   While coasting the velocity decays with ``velocity_tau_s`` (people stop and turn), and

@@ -1,10 +1,10 @@
-"""Confidence-aware Kalman filter on the box (paper Sec. 3.2, Eqs. 5-8).
+"""Confidence-aware Kalman filter on the box (paper Sec. 3.2, Eqs. 6-9).
 
 State ``x = [cx, cy, w, h, dcx, dcy, dw, dh]`` in pixels and pixels/s; the
 transition F is constant-velocity and built from the real ``dt`` of every
 step (frames drop, so one frame is never assumed to be 1/35 s).
 
-Measurement noise (Eq. 8): ``sigma^2(c) = 1 / (1 + exp(lambda (c - gamma)))``
+Measurement noise (Eq. 9): ``sigma^2(c) = 1 / (1 + exp(lambda (c - gamma)))``
 with lambda = 15, gamma = 0.4. sigma^2 lies in (0, 1) and has no unit. Used
 literally as pixel^2 it would be < 1 px^2 for every confidence, far below the
 prior variance of any real box, so the gain would be ~1 whatever c is and the
@@ -41,7 +41,7 @@ KALMAN_MODES = ("none", "linear", "confidence")
 
 
 def sigma2(confidence: float, lam: float = 15.0, gamma: float = 0.4) -> float:
-    """Eq. 8: ``1 / (1 + exp(lam * (c - gamma)))``, unitless, in (0, 1). Overflow-safe."""
+    """Eq. 9: ``1 / (1 + exp(lam * (c - gamma)))``, unitless, in (0, 1). Overflow-safe."""
     z = lam * (float(confidence) - gamma)
     if z >= 0:
         e = math.exp(-z)

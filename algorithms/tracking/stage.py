@@ -1,5 +1,5 @@
 """The tracking stage of the OA-VAT loop: the single-object tracker T (the CPU correlation
-filter, or ORTrack from a user's checkout) and the confidence-aware Kalman filter (Eq. 5-8)
+filter, or ORTrack from a user's checkout) and the confidence-aware Kalman filter (Eqs. 6-9)
 over [x, y, w, h, dx, dy, dw, dh]. Blocking: one tracker update per call (a few ms on a CPU).
 """
 

@@ -10,7 +10,10 @@ boolean ``valid`` (N,) mask. Ground-truth files are read with :func:`parse_gt_fi
 * 6 or more (an even count; VOT: 8): a polygon ``x1, y1, x2, y2, ...`` -> its axis-aligned
   bounding box (min/max of the vertices, the authors' and the usual VOT-to-box conversion);
 * an empty line, ``nan`` values, or w/h <= 0 (VOT marks occluded / out-of-view frames with
-  ``0,0,0,0`` or NaN): the frame is *invalid*: the pipeline still sees it, the metrics skip it;
+  ``0,0,0,0`` or NaN): the frame is *invalid*: the pipeline still sees it, the metrics skip it
+  (but for the authors' NaN policy, which counts the empty / NaN ones, the ``absent`` frames:
+  `bench.eval_video`'s ``quadrant_nan_policy``);
+* a UTF-8 byte-order mark (files written on Windows) is ignored;
 * a VOT2020+ mask line (starts with ``m``) or any other count: :class:`SequenceError` naming the
   file and line.
 
@@ -82,15 +85,23 @@ def parse_gt_line(line: str, where: str = "ground truth") -> np.ndarray | None:
     return np.array([x + w / 2.0, y + h / 2.0, w, h], dtype=np.float64)
 
 
-def parse_gt_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+def is_absent_line(line: str) -> bool:
+    """Whether a ground-truth line says the target is absent (empty, or a NaN value: VOT-LT's mark),
+    as opposed to a zero-size box (also invalid, but skipped by the authors' NaN policy too)."""
+    s = line.strip()
+    return not s or "nan" in s.lower()
+
+
+def parse_gt_file(path: str | Path, absent: list[bool] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Read a ground-truth file -> (boxes (N, 4) [cx, cy, w, h] with NaN rows for invalid frames, valid (N,) bool).
 
-    Trailing empty lines are dropped; an empty line inside the file is an invalid frame.
+    Trailing empty lines are dropped; an empty line inside the file is an invalid frame. ``absent``
+    (a list, filled in place): per frame, `is_absent_line`.
     """
     p = Path(path)
     if not p.is_file():
         raise SequenceError(f"ground-truth file not found: {p}")
-    lines = p.read_text(encoding="utf-8", errors="replace").splitlines()
+    lines = p.read_text(encoding="utf-8-sig", errors="replace").splitlines()
     while lines and not lines[-1].strip():
         lines.pop()
     if not lines:
@@ -101,6 +112,8 @@ def parse_gt_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         b = parse_gt_line(line, f"{p}:{i + 1}")
         if b is not None:
             boxes[i], valid[i] = b, True
+    if absent is not None:
+        absent[:] = [not v and is_absent_line(line) for v, line in zip(valid, lines)]
     return boxes, valid
 
 
@@ -122,6 +135,7 @@ class Sequence:
     image_paths: list[Path] | None = None
     video_path: Path | None = None
     gt_path: Path | None = None
+    absent: np.ndarray | None = None   # (N,) bool: invalid because empty / NaN (None: no such frame)
 
     def __len__(self) -> int:
         return int(self.gt.shape[0])
@@ -236,9 +250,11 @@ def load_sequence(path: Path, layout: str, gt_file: str | Path | None = None, fp
         if gt_file is None:
             raise SequenceError(f"{name}: a video needs --gt FILE (one x,y,w,h line per frame)")
         gt_path = Path(gt_file)
-        gt, valid = parse_gt_file(gt_path)
+        absent: list[bool] = []
+        gt, valid = parse_gt_file(gt_path, absent)
         n, vfps = count_video_frames(path)
-        seq = Sequence(name, layout, gt, valid, fps or vfps or 30.0, video_path=path, gt_path=gt_path)
+        seq = Sequence(name, layout, gt, valid, fps or vfps or 30.0, video_path=path, gt_path=gt_path,
+                       absent=np.array(absent, dtype=bool))
         _check_counts(seq, n)
         return seq
     if not path.is_dir():
@@ -264,8 +280,10 @@ def load_sequence(path: Path, layout: str, gt_file: str | Path | None = None, fp
         raise SequenceError(f"unknown layout {layout!r}; one of {', '.join(LAYOUTS[1:])}")
     if not images:
         raise SequenceError(f"{name}: no frames ({'/'.join(IMAGE_EXT)}) in {img_dir}")
-    gt, valid = parse_gt_file(gt_path)
-    seq = Sequence(name, layout, gt, valid, fps or 30.0, image_paths=images, gt_path=gt_path)
+    absent = []
+    gt, valid = parse_gt_file(gt_path, absent)
+    seq = Sequence(name, layout, gt, valid, fps or 30.0, image_paths=images, gt_path=gt_path,
+                   absent=np.array(absent, dtype=bool))
     _check_counts(seq, len(images))
     return seq
 

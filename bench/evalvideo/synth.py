@@ -124,6 +124,14 @@ def main(argv: "list[str] | None" = None) -> int:
     if not have_vtest():
         print("vtest.avi not found: apt-get install opencv-doc", file=sys.stderr)
         return 2
+    cap = cv2.VideoCapture(str(VTEST))
+    available = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    cap.release()
+    longest = available - max(start for _, start, _, _ in SEQUENCES)
+    if not 1 <= args.frames <= longest:
+        print(f"--frames must be in [1, {longest}]: the last sequence starts at frame "
+              f"{max(start for _, start, _, _ in SEQUENCES)} of vtest.avi's {available}", file=sys.stderr)
+        return 2
     for name, start, period, phase in SEQUENCES:
         frames, gt = make_sequence(args.frames, bg_start=start, period=period, phase0=phase)
         write_images(args.out / name / "img", frames, "{:05d}.jpg")

@@ -83,10 +83,14 @@ def test_gt_parsing_polygons_separators_and_invalid_frames(tmp_path):
     with pytest.raises(SequenceError, match="got 5"):
         parse_gt_line("1,2,3,4,5")
     p = tmp_path / "gt.txt"
-    p.write_text("1,2,3,4\n0,0,0,0\n5 6 7 8\n\n")
-    boxes, valid = parse_gt_file(p)
-    assert boxes.shape == (3, 4) and valid.tolist() == [True, False, True]
+    p.write_text("1,2,3,4\n0,0,0,0\n5 6 7 8\nnan,nan,nan,nan\n\n9,9,9,9\n\n")
+    absent = []
+    boxes, valid = parse_gt_file(p, absent)
+    assert boxes.shape == (6, 4) and valid.tolist() == [True, False, True, False, False, True]
     assert np.isnan(boxes[1]).all()
+    assert absent == [False, False, False, True, True, False]   # NaN and empty lines; not the zero box
+    p.write_bytes(b"\xef\xbb\xbf370.00,10,20,30\r\n")       # a UTF-8 byte-order mark (Windows)
+    np.testing.assert_allclose(parse_gt_file(p)[0][0], [380.0, 25.0, 20.0, 30.0])
 
 
 # ----------------------------------------------------------------------------- real footage, every layout
@@ -164,6 +168,13 @@ def test_ssd_pipeline_on_three_folder_layouts(datasets, capsys, tmp_path):
     rows = list(csv.DictReader(open(out / "Walker1_frames.csv")))
     flags = [int(r["car"]) for r in rows if r["car"] != ""]
     assert len(flags) == s["car_n"] and abs(np.mean(flags) - s["car"]) < 1e-3
+    # the authors' NaN policy: VOT's NaN frame 5 is counted (right iff not tracking), the zero one skipped
+    v = seqs["walker"]
+    assert v["quadrant_nan_policy_n"] == v["quadrant_n"] + 1
+    rows = {int(r["frame"]): r for r in csv.DictReader(open(out / "walker_frames.csv"))}
+    assert rows[5]["quadrant_nan_policy"] == str(int(rows[5]["phase"] != "track"))
+    assert rows[6]["quadrant_nan_policy"] == "" and rows[0]["scored"] == "0"   # zero box; the reference frame
+    assert seqs["Walker1"]["quadrant_nan_policy"] == seqs["Walker1"]["quadrant"]   # nothing absent
 
 
 @needs_vtest
@@ -178,6 +189,16 @@ def test_video_file_with_gt_and_reference_image(datasets, capsys, tmp_path):
     assert s["valid_frames"] == N          # with --reference every frame counts
     assert s["reference"].startswith(str(ref))
     assert 0.0 <= s["car"] <= 1.0 and s["size"] == [640, 480]
+    # a reference with several equally likely people (vtest's first frame: two) is refused once, up front
+    crowd = tmp_path / "crowd.png"
+    cap = cv2.VideoCapture(str(VTEST))
+    ok, first = cap.read()
+    cap.release()
+    assert ok
+    cv2.imwrite(str(crowd), first)
+    assert main([str(root / "dtb" / "Walker1"), str(root / "uavdt" / "S9901"), "--reference", str(crowd)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("none dominates") == 1 and "eval-video takes no box" in err and "[1/2]" not in err
 
 
 @needs_vtest
@@ -274,12 +295,16 @@ def test_a_bad_sequence_loses_only_itself(tmp_path, capsys):
     bad = _tiny_dtb(tmp_path / "bad", 4, 4, bad_frame=2).rename(tmp_path / "bad" / "Broken")
     outside = _tiny_dtb(tmp_path / "out", 3, 3).rename(tmp_path / "out" / "Outside")
     (outside / "groundtruth_rect.txt").write_text("500,500,20,40\n10,10,20,30\n10,10,20,30\n")  # off the frame
+    unparsed = _tiny_dtb(tmp_path / "unp", 3, 3).rename(tmp_path / "unp" / "Unparsed")
+    (unparsed / "groundtruth_rect.txt").write_text("10,10,20,30\nm1,2,3\n10,10,20,30\n")   # fails on loading
     res_dir = tmp_path / "res"
-    rc = main([str(good), str(bad), str(outside), "--segmenter", "gt-noisy", "--out", str(res_dir), "--json"])
+    rc = main([str(good), str(bad), str(outside), str(unparsed), "--segmenter", "gt-noisy", "--out", str(res_dir),
+               "--json"])
     cap = capsys.readouterr()
     assert rc == 2
     res = json.loads(cap.out.strip().splitlines()[-1])
-    assert list(res["sequences"]) == ["Tiny"] and set(res["errors"]) == {"Broken", "Outside"}
+    assert list(res["sequences"]) == ["Tiny"] and set(res["errors"]) == {"Broken", "Outside", "Unparsed"}
+    assert "mask annotations" in res["errors"]["Unparsed"]
     assert "unreadable frame 2" in res["errors"]["Broken"]
     assert "cannot build the prototype on frame 0" in res["errors"]["Outside"]
     assert json.loads((res_dir / "results.json").read_text())["sequences"]["Tiny"]["frames"] == 4

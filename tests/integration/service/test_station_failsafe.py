@@ -52,10 +52,10 @@ def test_a_broken_merge_and_a_failed_landing_leave_the_watchdog_landing_the_dron
             await wait_for(lambda: any("merge failed" in r for _, _, r, _ in sent), 10, "merge failure seen")
             watchdog = next(t for t in st._tasks if t.get_name() == "watchdog")
             # video stops: hover, then land; the first landing fails, the watchdog tries again
+            t_stop = time.monotonic()             # before: the last frame comes no earlier than this
             await asyncio.to_thread(asm.stop_source)
-            t_stop = time.monotonic()
             await wait_for(lambda: len(lands) >= 2 and not drone.flying, 20, "landed on the second try")
-            assert lands[0] - t_stop > 2.5        # land_after_no_video_s = 3 s
+            assert lands[0] - t_stop > 2.5        # land_after_no_video_s = 3 s after the last frame
             assert not watchdog.done()
             # nothing but zeros went out once the landing began
             assert all(rc == (0, 0, 0, 0) for t, _, _, rc in sent if t >= lands[0])

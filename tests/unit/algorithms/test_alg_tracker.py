@@ -1,6 +1,5 @@
 """CPU correlation-filter tracker on a synthetic moving sequence with occlusion."""
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -20,11 +19,9 @@ def test_tracks_then_confidence_falls_under_occlusion(occluded_seq):
     seq = occluded_seq
     t = DCFTracker()
     t.init(seq.frames[0], seq.boxes[0])
-    ious, confs, times = [], [], []
+    ious, confs = [], []
     for i in range(1, 64):
-        t0 = time.perf_counter()
         box, c = t.update(seq.frames[i])
-        times.append(time.perf_counter() - t0)
         ious.append(iou(box, seq.boxes[i]))
         confs.append(c)
     ious, confs = np.array(ious), np.array(confs)
@@ -33,8 +30,7 @@ def test_tracks_then_confidence_falls_under_occlusion(occluded_seq):
     assert ious[visible].mean() > 0.8 and ious[visible].min() > 0.6
     assert confs[visible].min() > 0.8
     assert confs[occluded].max() < 0.5          # below eta_c: the pipeline stops trusting it
-    # speed goal: >= 35 Hz at 320x240 on one core (shared machine: generous bound)
-    assert np.median(times) < 1 / 35
+    # speed (>= 35 Hz at 320x240) is `oavat bench perception`'s to measure, not a unit test's
 
 
 def test_appearance_callback_gates_confidence(occluded_seq):

@@ -85,3 +85,32 @@ def test_a_prototype_file_that_is_not_one_is_a_value_error(tmp_path):
         Prototype.load(tmp_path / "partial.npz")
     with pytest.raises(FileNotFoundError):
         Prototype.load(tmp_path / "none.npz")
+
+
+def test_an_extra_image_without_its_target_is_named_not_dropped(tmp_path, capsys):
+    _cutout(tmp_path / "a.png", (128, 64), (14, 114, 18, 46), (40, 40, 200))
+    cv2.imwrite(str(tmp_path / "empty.jpg"), np.full((240, 320, 3), 90, np.uint8))
+    # images may also follow the options
+    assert main([str(tmp_path / "a.png"), "-o", str(tmp_path / "t.npz"), str(tmp_path / "empty.jpg")]) == 3
+    err = capsys.readouterr().err
+    assert str(tmp_path / "empty.jpg") in err and "no candidate" in err and "extra view" in err
+    assert not (tmp_path / "t.npz").exists()
+
+
+def test_a_photo_is_turned_upright_by_its_exif_orientation_and_16_bit_is_read(tmp_path):
+    from workers.components import decode_reference
+
+    ok, jpg = cv2.imencode(".jpg", np.full((100, 60, 3), 128, np.uint8))   # 60 wide, 100 high
+    assert ok
+    jpg = jpg.tobytes()
+    # an APP1 Exif segment right after SOI: little-endian TIFF, one IFD entry, Orientation (0x0112) = 6
+    tiff = b"II*\x00\x08\x00\x00\x00" + b"\x01\x00" + b"\x12\x01\x03\x00\x01\x00\x00\x00\x06\x00\x00\x00" + b"\x00" * 4
+    app1 = b"Exif\x00\x00" + tiff
+    rotated = jpg[:2] + b"\xff\xe1" + (len(app1) + 2).to_bytes(2, "big") + app1 + jpg[2:]
+    rgb, cut = decode_reference(rotated)
+    assert rgb.shape == (60, 100, 3) and cut is None     # rotated 90 degrees: upright
+    deep = np.zeros((50, 30, 4), np.uint16)
+    deep[10:40, 5:25] = 65535
+    cv2.imwrite(str(tmp_path / "deep.png"), deep)
+    rgb, cut = decode_reference((tmp_path / "deep.png").read_bytes())
+    assert rgb.dtype == np.uint8 and rgb.max() == 255 and cut is not None and cut.mask.sum() == 600
