@@ -1,7 +1,8 @@
 """`oavat eval-video`: passive OA-VAT evaluation on videos with ground-truth boxes (paper Sec. 4.4, Tab. 4, Fig. 5).
 
     oavat eval-video SEQ_OR_ROOT [...] [--layout auto|vot|dtb70|uavdt|video] [--gt FILE]
-                     [--segmenter ssd|yoloe|gt-noisy] [--reference IMAGE] [--out DIR] [--json]
+                     [--segmenter ssd|yoloe|gt-noisy] [--reference IMAGE | --prototype NPZ]
+                     [--descriptor hsv|dinov3 [--descriptor-weights FILE]] [--out DIR] [--json]
 
 Camera control is unavailable in recorded video, so, as in the paper (following GC-VAT), every frame
 is fed to :class:`algorithms.pipeline.OAVATPipeline` and we check whether the action it *would*
@@ -10,7 +11,10 @@ the diagnostic ``gt-noisy`` mode, below); the reference image is, by default, th
 crop of the first frame with a valid box (the authors' ``--seed_ref_from_gt``), the pipeline starts
 on that frame in DETECT, and that frame is left out of every metric. ``--reference IMAGE`` uses an
 image instead (the dominant candidate the segmenter finds in it, or the whole image if it finds
-none); then every frame counts. The stamps are ``frame_index / fps`` (the video's fps, or ``--fps``
+none; several equally likely ones are refused before any sequence runs), and ``--prototype NPZ`` a
+prototype written by ``oavat prototype build`` (built with the same ``--descriptor``); then every
+frame counts. The descriptor is the CPU default (``hsv``, the HSV stripes, with the thresholds the
+service calibrates for it) or ``dinov3`` (``--descriptor-weights``: Meta's checkpoint file). The stamps are ``frame_index / fps`` (the video's fps, or ``--fps``
 for image folders, default 30).
 
 Notation (per frame, in the processed frame of size W x H; ``--resize-width`` scales frames and
@@ -97,6 +101,7 @@ import numpy as np
 
 from algorithms.tracking.ortrack import ORTrackConfig, ORTrackTracker, ORTrackUnavailable
 from bench.evalvideo.data import LAYOUTS, Sequence, SequenceError, expand_inputs, load_sequence
+from workers.components import DESCRIPTORS, make_descriptor
 
 __all__ = ["main", "horizontal_action", "car_frame", "vertical_frame", "forward_frame", "quadrant_id",
            "quadrant_action_frame", "EvalConfig", "GTNoisySegmenter", "evaluate_sequence", "summarize"]
@@ -242,6 +247,7 @@ class EvalConfig:
     reference: str | None = None
     yoloe_weights: str | None = None
     classes: tuple[str, ...] = ("person",)
+    prototype: str | None = None   # a prototype file (oavat prototype build) instead of a reference
     ortrack: ORTrackConfig | None = None  # the tracker T: ORTrack from a user's checkout (None: the CPU DCF)
 
     def __post_init__(self) -> None:
@@ -257,6 +263,8 @@ class EvalConfig:
             raise ValueError(f"max_frames must be >= 0 (0 = all), got {self.max_frames}")
         if self.fps is not None and not self.fps > 0:
             raise ValueError(f"fps must be > 0, got {self.fps}")
+        if self.reference is not None and self.prototype is not None:
+            raise ValueError("--reference and --prototype both name the target: give one")
 
 
 def make_segmenter(cfg: EvalConfig):
@@ -335,6 +343,16 @@ def _read_reference(path: str) -> np.ndarray:
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
+def _load_prototype(path: str, descriptor_name: str) -> Any:
+    """``--prototype``: the file, checked to be of the descriptor the run uses (ValueError if not)."""
+    from algorithms.perception.prototype import Prototype
+    proto = Prototype.load(path)
+    if proto.descriptor_name != descriptor_name:
+        raise ValueError(f"--prototype {path} was built with the {proto.descriptor_name!r} descriptor, this run "
+                         f"describes with {descriptor_name!r}: pass the matching --descriptor")
+    return proto
+
+
 def _check_reference(path: str, segmenter: Any, progress) -> None:
     """Before any sequence runs: SequenceError if the segmenter finds several equally likely
     targets in the ``--reference`` image (every sequence would fail on it); a note on stderr
@@ -348,20 +366,24 @@ def _check_reference(path: str, segmenter: Any, progress) -> None:
         progress(f"note: --reference {path}: the segmenter finds no candidate in it; the whole image is the target")
 
 
-def evaluate_sequence(seq: Sequence, cfg: EvalConfig, segmenter: Any, progress=None) -> SequenceResult:
-    """Run the pipeline passively over ``seq`` (blocking; the segmenter dominates the cost)."""
+def evaluate_sequence(seq: Sequence, cfg: EvalConfig, segmenter: Any, progress=None, descriptor: Any = None,
+                      prototype: Any = None) -> SequenceResult:
+    """Run the pipeline passively over ``seq`` (blocking; the segmenter dominates the cost).
+    ``descriptor``: the instance descriptor (default the HSV stripes); ``prototype``: a loaded
+    ``Prototype`` of that descriptor (``cfg.prototype``) instead of one built from a reference."""
     from algorithms.perception.descriptor import HSVStripeDescriptor
     from algorithms.perception.prototype import AmbiguousTargetError, NoTargetError, build_prototype
     from algorithms.pipeline import OAVATPipeline
     from algorithms.pipeline_config import PipelineConfig, calibrated_config
 
-    descriptor = HSVStripeDescriptor()
+    descriptor = HSVStripeDescriptor() if descriptor is None else descriptor
     # the thresholds the service and the closed-loop benchmark run with for this descriptor
     pcfg = calibrated_config(PipelineConfig() if cfg.ortrack is None else PipelineConfig(tracker=cfg.ortrack),
                              descriptor.name)
     if hasattr(segmenter, "reset"):
         segmenter.reset()
-    first = int(np.argmax(seq.valid)) if cfg.reference is None else 0
+    gt_reference = cfg.reference is None and prototype is None   # the GT crop of the first valid frame
+    first = int(np.argmax(seq.valid)) if gt_reference else 0
     n_total = len(seq) if cfg.max_frames == 0 else min(len(seq), first + cfg.max_frames)
     gt_aux = cfg.segmenter == "gt-noisy"
     res: SequenceResult | None = None
@@ -376,6 +398,9 @@ def evaluate_sequence(seq: Sequence, cfg: EvalConfig, segmenter: Any, progress=N
         size = (img.shape[1], img.shape[0])
         gt = seq.gt[i] * s
         valid = bool(seq.valid[i])
+        if pipeline is None and prototype is not None:
+            pipeline = OAVATPipeline(pcfg, prototype, segmenter, descriptor)
+            res = SequenceResult(seq.name, seq.layout, size, reference=f"prototype {cfg.prototype}")
         if pipeline is None:
             if cfg.reference is None:
                 ref_img, ref_box, ref_aux, ref_desc = img, gt, (gt if gt_aux else None), f"GT crop of frame {i}"
@@ -400,7 +425,7 @@ def evaluate_sequence(seq: Sequence, cfg: EvalConfig, segmenter: Any, progress=N
         r = pipeline.step(img, i / (cfg.fps or seq.fps), aux=(gt if valid else None) if gt_aux else None)
         phase = r.phase.value
         pbox = r.box if r.box is not None else (r.predicted_box if phase in ("predict", "plan") else None)
-        scored = valid and not (cfg.reference is None and i == first)
+        scored = valid and not (gt_reference and i == first)
         rec = FrameRecord(i, scored, gt, phase, None if pbox is None else np.asarray(pbox, float).copy(),
                           np.asarray(r.action, float).copy(), None, None, None, None, None, None)
         if scored:
@@ -411,7 +436,7 @@ def evaluate_sequence(seq: Sequence, cfg: EvalConfig, segmenter: Any, progress=N
             rec.quadrant = pbox is not None and quadrant_id(pbox, size) == quadrant_id(gt, size)
             rec.quadrant_action = quadrant_action_frame(gt, r.action, size, cfg.dead_zone)
             rec.quadrant_nan_policy = rec.quadrant
-        elif seq.absent is not None and seq.absent[i] and not (cfg.reference is None and i == first):
+        elif seq.absent is not None and seq.absent[i] and not (gt_reference and i == first):
             rec.quadrant_nan_policy = phase != "track"
         res.frames.append(rec)
         if progress is not None and (i + 1) % 100 == 0:
@@ -527,6 +552,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--gt", help="ground-truth file (required for a video; overrides the layout's file)")
     ap.add_argument("--segmenter", choices=("ssd", "yoloe", "gt-noisy"), default="ssd")
     ap.add_argument("--reference", help="reference image (default: the GT crop of the first valid frame)")
+    ap.add_argument("--prototype", metavar="NPZ", help="a prototype from `oavat prototype build` instead of a reference")
+    ap.add_argument("--descriptor", choices=DESCRIPTORS, default="hsv",
+                    help="instance descriptor (default hsv, the CPU default; dinov3 needs --descriptor-weights)")
+    ap.add_argument("--descriptor-weights", default="", metavar="FILE", help="DINOv3 checkpoint for --descriptor dinov3")
     ap.add_argument("--out", help="output folder: results.json, <seq>_frames.csv, <seq>_actions.png")
     ap.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     ap.add_argument("--dead-zone", type=float, default=0.1, help="|error| / half-size below which a frame is not "
@@ -562,7 +591,7 @@ def main(argv: Optional[list[str]] = None) -> int:
         cfg = EvalConfig(segmenter=args.segmenter, dead_zone=args.dead_zone, size_dead_zone=args.size_dead_zone,
                          resize_width=args.resize_width, max_frames=args.max_frames, fps=args.fps, conf=args.conf,
                          gt_noise=args.gt_noise, gt_drop=args.gt_drop, distractors=args.distractors, seed=args.seed,
-                         reference=args.reference, yoloe_weights=args.yoloe_weights,
+                         reference=args.reference, prototype=args.prototype, yoloe_weights=args.yoloe_weights,
                          classes=tuple(c.strip() for c in args.classes.split(",") if c.strip()),
                          ortrack=None if not args.ortrack else ORTrackConfig(
                              args.ortrack, model=args.ortrack_model, checkpoint=args.ortrack_weights))
@@ -570,6 +599,11 @@ def main(argv: Optional[list[str]] = None) -> int:
             ORTrackTracker(cfg.ortrack)  # load it once here, so that what is missing is said up front
         if args.reference is not None:
             _read_reference(args.reference)
+        try:
+            descriptor = make_descriptor(args.descriptor, args.descriptor_weights)
+        except (OSError, RuntimeError) as exc:   # a missing or unreadable checkpoint
+            raise ValueError(f"descriptor {args.descriptor!r} unavailable: {exc}") from exc
+        prototype = None if args.prototype is None else _load_prototype(args.prototype, descriptor.name)
         inputs = expand_inputs(args.inputs, args.layout)
         if args.gt and len(inputs) > 1:
             raise SequenceError(f"--gt applies to one sequence, but {len(inputs)} were given")
@@ -609,7 +643,7 @@ def main(argv: Optional[list[str]] = None) -> int:
         progress(f"[{k}/{len(seqs)}] {seq.name} ({seq.layout}, {len(seq)} frames, "
                  f"{int(seq.valid.sum())} valid GT)")
         try:
-            res = evaluate_sequence(seq, cfg, segmenter, progress)
+            res = evaluate_sequence(seq, cfg, segmenter, progress, descriptor, prototype)
         except SequenceError as exc:  # this sequence is lost, not the ones already evaluated
             print(f"oavat eval-video: error: {exc}", file=sys.stderr)
             errors[seq.name] = str(exc)
@@ -627,8 +661,9 @@ def main(argv: Optional[list[str]] = None) -> int:
     avg = summarize(per_seq)
     config = {"segmenter": cfg.segmenter, "diagnostic": diagnostic, "dead_zone": cfg.dead_zone,
               "size_dead_zone": cfg.size_dead_zone, "resize_width": cfg.resize_width,
-              "max_frames": cfg.max_frames, "reference": cfg.reference or "first valid GT crop",
-              "descriptor": "hsv_stripes_v2", "eps": EPS, "conf": cfg.conf,
+              "max_frames": cfg.max_frames,
+              "reference": cfg.reference or (f"prototype {cfg.prototype}" if cfg.prototype else "first valid GT crop"),
+              "descriptor": descriptor.name, "eps": EPS, "conf": cfg.conf,
               "tracker": "dcf" if cfg.ortrack is None else f"ortrack:{cfg.ortrack.model}"}
     if diagnostic:
         config.update(gt_noise=cfg.gt_noise, gt_drop=cfg.gt_drop, distractors=cfg.distractors, seed=cfg.seed)

@@ -189,6 +189,27 @@ def test_video_file_with_gt_and_reference_image(datasets, capsys, tmp_path):
     assert s["valid_frames"] == N          # with --reference every frame counts
     assert s["reference"].startswith(str(ref))
     assert 0.0 <= s["car"] <= 1.0 and s["size"] == [640, 480]
+    # a prototype from `oavat prototype build` instead: every frame counts, the descriptor is checked
+    from service.prototype_cli import main as build
+    assert build([str(ref), "--box", f"{x + w / 2 - max(0, x - 8)},{y + h / 2 - max(0, y - 8)},{w},{h}",
+                  "-o", str(tmp_path / "target.npz")]) == 0
+    capsys.readouterr()
+    res, _ = _run([str(root / "walker.avi"), "--gt", str(root / "walker_gt.txt"), "--prototype",
+                   str(tmp_path / "target.npz")], capsys)
+    s = res["sequences"]["walker"]
+    assert s["valid_frames"] == N and s["reference"] == f"prototype {tmp_path / 'target.npz'}"
+    assert res["config"]["descriptor"] == "hsv_stripes_v2" and 0.0 <= s["car"] <= 1.0
+    import numpy as _np
+    from algorithms.perception.prototype import Prototype
+    Prototype(_np.ones(8, _np.float32) / _np.sqrt(8), "dinov3_vitl16").save(tmp_path / "other.npz")
+    assert main([str(root / "walker.avi"), "--gt", str(root / "walker_gt.txt"), "--prototype",
+                 str(tmp_path / "other.npz")]) == 2
+    assert "built with the 'dinov3_vitl16' descriptor" in capsys.readouterr().err
+    assert main([str(root / "walker.avi"), "--gt", str(root / "walker_gt.txt"), "--prototype",
+                 str(tmp_path / "target.npz"), "--reference", str(ref)]) == 2
+    assert "give one" in capsys.readouterr().err
+    assert main([str(root / "walker.avi"), "--gt", str(root / "walker_gt.txt"), "--descriptor", "dinov3"]) == 2
+    assert "descriptor 'dinov3' unavailable" in capsys.readouterr().err
     # a reference with several equally likely people (vtest's first frame: two) is refused once, up front
     crowd = tmp_path / "crowd.png"
     cap = cv2.VideoCapture(str(VTEST))
