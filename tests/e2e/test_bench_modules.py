@@ -28,8 +28,10 @@ def _has_main_guard(tree: ast.Module) -> bool:
         if isinstance(node, ast.If) and isinstance(node.test, ast.Compare):
             names = [n.id for n in ast.walk(node.test) if isinstance(n, ast.Name)]
             consts = [n.value for n in ast.walk(node.test) if isinstance(n, ast.Constant)]
-            if "__name__" in names and "__main__" in consts:
-                return True
+            calls = [n.func.id for stmt in node.body for n in ast.walk(stmt)
+                     if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)]
+            if "__name__" in names and "__main__" in consts and "main" in calls:
+                return True   # the guard runs main(), not just anything
     return False
 
 

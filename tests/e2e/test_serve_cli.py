@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -17,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from protocol.bus import free_tcp_port
+from processes import stop_process
 
 pytestmark = pytest.mark.slow
 BIN = Path(sys.executable).parent
@@ -59,8 +59,7 @@ def test_serve_telemetry_operator_and_clean_sigint(tmp_path):
         workers = _children(serve.pid)
         assert len(workers) >= 2
     finally:
-        serve.send_signal(signal.SIGINT)
-        code = serve.wait(timeout=30)
+        code = stop_process(serve)
         log.close()
     text = (tmp_path / "serve.log").read_text()
     assert code == 0, text[-3000:]

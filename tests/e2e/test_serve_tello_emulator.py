@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -15,6 +14,7 @@ import pytest
 
 from protocol.bus import free_tcp_port
 from service.video.testing import free_udp_port
+from processes import stop_process
 
 pytestmark = pytest.mark.slow
 BIN = Path(sys.executable).parent
@@ -36,8 +36,12 @@ def test_service_flies_the_emulated_tello(tmp_path):
                             "--video-port", str(video_port), "--width", "320", "--height", "240",
                             "--camera", "world", "--map", "simple_room", "--log-level", "DEBUG"], stdout=emu_log, stderr=subprocess.STDOUT, env=env)
     serve = None
+    serve_code = emu_code = None
     try:
-        time.sleep(1.0)
+        deadline = time.monotonic() + 30   # listening once it says so (it prints after binding)
+        while "sim-tello listening on udp://" not in (tmp_path / "emu.log").read_text():
+            assert emu.poll() is None and time.monotonic() < deadline, (tmp_path / "emu.log").read_text()[-2000:]
+            time.sleep(0.05)
         sets = {"source.host": "127.0.0.1", "source.tello_command_port": emu_port,
                 "source.tello_local_port": local_port, "source.tello_state_port": state_port,
                 "source.port": video_port, "source.video_bind": "127.0.0.1", "workers.enabled": ""}
@@ -58,10 +62,8 @@ def test_service_flies_the_emulated_tello(tmp_path):
         assert tel[-1]["command"]["source"] == "hover"
     finally:
         if serve is not None:
-            serve.send_signal(signal.SIGINT)
-            serve_code = serve.wait(timeout=30)
-        emu.send_signal(signal.SIGINT)
-        emu_code = emu.wait(timeout=30)
+            serve_code = stop_process(serve)
+        emu_code = stop_process(emu)
         emu_log.close()
         serve_log.close()
     emu_text = (tmp_path / "emu.log").read_text()

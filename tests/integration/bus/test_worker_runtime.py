@@ -70,9 +70,10 @@ def test_a_bad_event_loses_neither_the_events_behind_it_nor_the_step(loopback_en
         for m in (b"good-3",):
             test.put("test/ev", m)
         deadline = time.monotonic() + 20
-        while "test/out/good-3" not in got and time.monotonic() < deadline:
+        while ("test/out/good-3" not in got or rt._stats.errors < 2) and time.monotonic() < deadline:
             time.sleep(0.05)
         assert "test/out/good-3" in got and worker.is_alive()
+        assert rt._stats.errors == 2                             # the failing step was run, and counted
     finally:
         rt.stop()
         worker.join(5)

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from processes import stop_process
 
 pytestmark = pytest.mark.slow
 BIN = Path(sys.executable).parent
@@ -88,7 +89,7 @@ def test_remote_tracking_worker_in_its_own_namespace(worker_host, tmp_path):
     finally:
         for p in (worker, serve):
             p.send_signal(signal.SIGINT)
-        codes = [p.wait(timeout=30) for p in (worker, serve)]
+        codes = [stop_process(p) for p in (worker, serve)]
         for f in logs.values():
             f.close()
     assert codes[1] == 0, (tmp_path / "serve.log").read_text()[-2000:]

@@ -132,3 +132,23 @@ def test_resume_and_eval_json(small_dataset, tmp_path, capsys):
     with pytest.raises(SystemExit):
         planner_eval.main(["--data", str(root), "--guidance", "0.15xtwo"])
     assert "--guidance must be STEP or STEPxITERATIONS" in capsys.readouterr().err
+
+
+def test_box_noise_moves_the_training_conditions_only_and_is_checked(small_dataset, tmp_path):
+    from bench.planner.train import _jitter_boxes
+    box = torch.tensor([[0.5, 0.6, 0.1, 0.3]] * 4000)
+    out = _jitter_boxes(box, (0.2, 0.03, 0.3), np.random.default_rng(0)).numpy()
+    assert np.std(out[:, 0]) == pytest.approx(0.2, rel=0.05) and np.std(out[:, 1]) == pytest.approx(0.03, rel=0.05)
+    assert np.std(np.log(out[:, 3] / 0.3)) == pytest.approx(0.3, rel=0.05)
+    np.testing.assert_allclose(out[:, 2] / 0.1, out[:, 3] / 0.3, rtol=1e-5)   # the box keeps its aspect
+    root, _ = small_dataset
+    common = dict(data=str(root), model=TINY, epochs=1, batch_size=8, train_limit=16, val_limit=4, log_every=1,
+                  threads=1)
+    clean = train(TrainConfig(out=str(tmp_path / "clean"), **common), progress=lambda s: None)
+    noisy = train(TrainConfig(out=str(tmp_path / "noisy"), box_noise=(0.2, 0.03, 0.3), **common),
+                  progress=lambda s: None)
+    assert tuple(noisy["config"]["box_noise"]) == (0.2, 0.03, 0.3)
+    assert noisy["loss"] != clean["loss"]              # the conditions moved ...
+    assert noisy["val_loss"] != clean["val_loss"]      # ... and so did the weights validated on exact boxes
+    with pytest.raises(ValueError, match="box_noise"):
+        TrainConfig(data=str(root), out=str(tmp_path / "x"), box_noise=(-0.1, 0.0, 0.0))

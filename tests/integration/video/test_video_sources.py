@@ -126,5 +126,9 @@ def test_udp_h264_source_raw_chunks():
     src.stop()
     src.stop()
     assert got == [b"\x00\x00\x00\x01\x09\xf0"]
-    with pytest.raises(ValueError, match="exactly one"):
-        UdpH264Source("127.0.0.1", 0).start()
+    idle = UdpH264Source("127.0.0.1", 0)
+    try:
+        with pytest.raises(ValueError, match="exactly one"):
+            idle.start()
+    finally:
+        idle.stop()   # its socket is bound in the constructor
