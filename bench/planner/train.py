@@ -64,6 +64,11 @@ class TrainConfig:
             to the training split only. extra_repeat: how many times each is appended.
         init: checkpoint whose inference weights start the training (None = random init); its
             architecture replaces ``model``, and it must agree on ``use_box``.
+        box_noise: (sigma_cx, sigma_cy, sigma_log_size): every training box condition is moved by
+            N(0, sigma_cx) of the image width, N(0, sigma_cy) of its height, and both sides scaled
+            by exp(N(0, sigma_log_size)), drawn per sample and step (validation keeps the data's
+            boxes), so that the model learns to plan on a box as wrong as the closed loop's
+            predicted one; (0, 0, 0): the data's exact amodal boxes.
     """
 
     data: str
@@ -89,6 +94,7 @@ class TrainConfig:
     extra: tuple[str, ...] = ()
     extra_repeat: int = 1
     init: str | None = None
+    box_noise: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "threads", "log_every", "val_every", "extra_repeat"):
@@ -102,6 +108,8 @@ class TrainConfig:
         if self.max_steps is not None and (isinstance(self.max_steps, bool) or not isinstance(self.max_steps, int)
                                            or self.max_steps < 1):
             raise ValueError(f"TrainConfig.max_steps must be None or a positive integer, got {self.max_steps!r}")
+        if len(self.box_noise) != 3 or not all(math.isfinite(v) and v >= 0 for v in self.box_noise):
+            raise ValueError(f"TrainConfig.box_noise must be three finite sigmas >= 0, got {self.box_noise}")
         if self.warmup_steps < 0:
             raise ValueError(f"TrainConfig.warmup_steps must be >= 0, got {self.warmup_steps}")
         if not self.clearance_weight >= 0:
@@ -116,7 +124,7 @@ class TrainConfig:
 # schedule (the restored LR scheduler counts steps of the old total) and the noise
 SAME_RUN_KEYS = ("data", "model", "epochs", "batch_size", "lr", "weight_decay", "warmup_steps", "max_steps",
                  "ema_decay", "flip", "train_limit", "seed", "clearance_weight", "clearance_margin_m", "extra",
-                 "extra_repeat", "init")
+                 "extra_repeat", "init", "box_noise")
 
 
 def _check_same_run(theirs: dict[str, Any], mine: dict[str, Any], last: FsPath) -> None:
@@ -177,6 +185,17 @@ def _batch(arrays: dict[str, np.ndarray], idx: np.ndarray, flip: np.ndarray | No
         box[flip, 0] = 1.0 - box[flip, 0]
         traj[flip, :, 1] = -traj[flip, :, 1]
     return torch.from_numpy(np.ascontiguousarray(img)), torch.from_numpy(box), torch.from_numpy(traj)
+
+
+def _jitter_boxes(box: torch.Tensor, sigma: tuple[float, float, float], rng: np.random.Generator) -> torch.Tensor:
+    """(B, 4) normalised [cx, cy, w, h] -> the same moved and scaled (``TrainConfig.box_noise``)."""
+    n = box.shape[0]
+    shift = rng.normal(0.0, 1.0, (n, 2)) * np.asarray(sigma[:2])
+    scale = np.exp(rng.normal(0.0, sigma[2], (n, 1)))
+    out = box.numpy().astype(np.float64).copy()
+    out[:, :2] += shift
+    out[:, 2:] *= scale
+    return torch.from_numpy(out.astype(np.float32))
 
 
 def _fields(arrays: dict[str, np.ndarray], idx: np.ndarray, flip: np.ndarray | None) -> torch.Tensor:
@@ -360,6 +379,8 @@ def train(cfg: TrainConfig, progress: Callable[[str], None] = print) -> dict[str
             flip = rng.random(len(idx)) < 0.5 if cfg.flip else None
             idx = np.sort(idx)
             img, box, traj = _batch(tr, idx, flip)
+            if any(cfg.box_noise):   # drawn only then: a run without it draws what it always did
+                box = _jitter_boxes(box, cfg.box_noise, rng)
             mse, x0_hat, abar = model.loss_terms(img, box if cfg.model.use_box else None, traj)
             loss = mse
             if clear:
@@ -417,6 +438,16 @@ def train(cfg: TrainConfig, progress: Callable[[str], None] = print) -> dict[str
     return history
 
 
+def _floats3(s: str) -> tuple[float, float, float]:
+    try:
+        v = tuple(float(x) for x in s.split(","))
+    except ValueError:
+        v = ()
+    if len(v) != 3:
+        raise argparse.ArgumentTypeError(f"expected three numbers CX,CY,LOGSIZE, got {s!r}")
+    return v   # type: ignore[return-value]
+
+
 def _ints(s: str) -> tuple[int, ...]:
     return tuple(int(x) for x in s.split(",") if x)
 
@@ -446,6 +477,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="extra training samples (oavat planner replay label output); repeatable")
     ap.add_argument("--extra-repeat", type=int, default=1, help="times each extra sample is appended")
     ap.add_argument("--init", default=None, metavar="CKPT", help="start from this checkpoint's weights (fine-tune)")
+    ap.add_argument("--box-noise", type=_floats3, default=(0.0, 0.0, 0.0), metavar="CX,CY,LOGSIZE",
+                    help="train on box conditions moved by N(0, CX) x width, N(0, CY) x height and scaled by "
+                         "exp(N(0, LOGSIZE)) (default 0,0,0: the exact boxes)")
     ap.add_argument("--clearance-margin", type=float, default=None,
                     help="the penalty's margin in metres (default: the expert's drone radius + clearance)")
     return ap
@@ -463,7 +497,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                           train_limit=args.train_limit, val_limit=args.val_limit, log_every=args.log_every,
                           flip=not args.no_flip, resume=args.resume, clearance_weight=args.clearance_weight,
                           clearance_margin_m=args.clearance_margin, extra=tuple(args.extra),
-                          extra_repeat=args.extra_repeat, init=args.init)
+                          extra_repeat=args.extra_repeat, init=args.init, box_noise=args.box_noise)
     except ValueError as exc:
         print(f"oavat planner train: {exc}", file=sys.stderr)
         return 2
