@@ -6,7 +6,7 @@ import logging
 import math
 import threading
 import time
-from typing import Optional, Protocol
+from typing import Callable, Optional, Protocol
 
 import numpy as np
 
@@ -84,14 +84,16 @@ class TelloVehicle:
     GROUND_HEIGHT_CM = 0   # the state packet's `h` (cm above the take-off point) on the ground
     STATE_STALE_S = 0.5    # no new state packet for this long (they come at 10 Hz): no motion reported
 
-    def __init__(self, rc: RcConfig, source, motion_telemetry: bool = False) -> None:  # source: TelloSource
+    def __init__(self, rc: RcConfig, source, motion_telemetry: bool = False,
+                 clock: Callable[[], float] = time.monotonic) -> None:  # source: TelloSource
         self.rc_cfg = rc
+        self._clock = clock                  # seconds, monotonic (a test's own clock)
         self.source = source
         self.flying = False
         self.motion_telemetry = motion_telemetry
         self._yaw_rate = 0.0   # the last commanded yaw rate (rad/s)
         self._state: Optional[dict] = None   # the last state packet seen (djitellopy: a new dict each)
-        self._state_t = -math.inf            # when it was first seen (time.monotonic())
+        self._state_t = -math.inf            # when it was first seen (self._clock())
 
     @property
     def tello(self):
@@ -121,7 +123,7 @@ class TelloVehicle:
             return None
         try:
             st = self.tello.get_current_state()
-            now = time.monotonic()
+            now = self._clock()
             if st is not self._state:
                 self._state, self._state_t = st, now
             if now - self._state_t > self.STATE_STALE_S:

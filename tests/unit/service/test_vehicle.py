@@ -77,13 +77,10 @@ def test_a_landing_that_fails_on_shutdown_is_logged_and_not_repeated_by_end(capl
     assert tello.calls == ["land", "end"] and src.tello is None
 
 
-def test_motion_telemetry_goes_quiet_when_the_state_packets_stop(monkeypatch):
-    import service.vehicle as vehicle_module
-
+def test_motion_telemetry_goes_quiet_when_the_state_packets_stop():
     clock = [100.0]
-    monkeypatch.setattr(vehicle_module.time, "monotonic", lambda: clock[0])
     t = _Tello({"h": 80, "vgx": 5, "vgy": 0, "vgz": 0})
-    v = TelloVehicle(RcConfig(), _Source(t), motion_telemetry=True)
+    v = TelloVehicle(RcConfig(), _Source(t), motion_telemetry=True, clock=lambda: clock[0])
     assert v.motion()[0] == pytest.approx(0.5)
     clock[0] += 0.4
     assert v.motion() is not None                # the same packet, still recent
