@@ -38,6 +38,11 @@ def python_exe() -> str:
 
 
 @pytest.fixture(autouse=True)
-def _no_gpu_env(monkeypatch):
+def _no_gpu_env(request, monkeypatch):
+    """Everything but a ``gpu`` test runs on the CPU, the worker processes it starts included
+    (CUDA_VISIBLE_DEVICES="" unless the caller chose devices): CI's machine has no GPU, and a
+    lent one must not change what the rest of the suite computes."""
+    if request.node.get_closest_marker("gpu") is not None:
+        return
     monkeypatch.setenv("CUDA_VISIBLE_DEVICES", os.environ.get("CUDA_VISIBLE_DEVICES", ""))
 
