@@ -34,8 +34,8 @@ from typing import Any, Callable, Optional
 import numpy as np
 
 
-def _frames(width: int, height: int, n: int, map_name: str, seed: int) -> list[tuple[np.ndarray, np.ndarray, list]]:
-    """n consecutive (rgb, labels, instances) frames flown by the oracle (so people are in view)."""
+def _frames(width: int, height: int, n: int, map_name: str, seed: int) -> list[tuple[np.ndarray, np.ndarray, list, dict]]:
+    """n consecutive (rgb, labels, instances, info) frames flown by the oracle (so people are in view)."""
     from sim import OraclePolicy, TrackingWorld, WorldConfig
 
     out = []
@@ -160,7 +160,9 @@ def run(width: int = 320, height: int = 240, repeats: int = 50, warmup: int = 5,
         res["detect_ssd_hsv"] = _row(ms, p90, 10.0, f"SSDLite person (cv2.dnn) + HSV + Eq. 4, "
                                                     f"{np.mean(found):.1f} detections/frame on {src}")
 
-    ms, p90 = _time(lambda i: hsv.describe(frame(i)[0], [_target_candidate(frame(i))]), repeats, warmup)
+    crops = [f for f in frames if f[2]]   # frames with a person in view (the oracle keeps one there)
+    ms, p90 = _time(lambda i: hsv.describe(crops[i % len(crops)][0], [_target_candidate(crops[i % len(crops)])]),
+                    repeats, warmup)
     res["desc_hsv"] = _row(ms, p90, None, "HSVStripeDescriptor, one masked crop (incl. picking the crop)")
 
     import torch
