@@ -21,6 +21,7 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("bench", "candidates"): ("bench.candidates:main", "what re-detection saw, step by step, in one episode"),
     ("bench", "compare"): ("bench.compare:main", "paired comparison of two trackers' bench track results (SR / AR intervals)"),
     ("bench", "coasting"): ("bench.coasting:main", "world-frame prediction error while the target is unseen, by predictor"),
+    ("bench", "decode-latency"): ("bench.decode_latency:main", "H.264 decoder latency by framing (ours vs FFmpeg's parser)"),
     ("bench", "dinov3-latency"): ("bench.dinov3_latency:main", "DINOv3 descriptor latency by architecture, size, device, precision"),
     ("bench", "planner-latency"): ("bench.planner.latency:main", "planner latency per DDIM steps, torch vs fast CPU copy"),
     ("prototype", "build"): ("service.prototype_cli:main", "build a target prototype from reference images"),

@@ -92,32 +92,15 @@ def test_latency_960x720_paced():
     assert np.median(lat) < 500
 
 
-def _paced_latency(clip: Clip, **kw) -> np.ndarray:
-    """Feed at 30 FPS; latency = t_decoded - time the AU's last datagram was fed."""
-    frames: list[DecodedFrame] = []
-    dec = H264Decoder(frames.append, **kw).start()
-    sent = {}
-    for i, au in enumerate(clip.aus[:20]):
-        for d in packetize(au):
-            dec.feed(d)
-        sent[i + 1] = time.monotonic()
-        time.sleep(1 / 30)
-    dec.stop()
-    return np.array([f.t_decoded - sent[f.seq] for f in frames if f.seq <= 19]) * 1e3
-
-
-def test_latency_with_and_without_parser_hold(clip):
-    """Printed comparison; the hold itself is asserted structurally in the next test."""
-    rows = {
-        "au + mtu (short datagram ends AU)": _paced_latency(clip, mtu=TELLO_MTU),
-        "au + idle flush 5 ms": _paced_latency(clip, mtu=None, idle_flush_s=0.005),
-        "au, next-AU header only": _paced_latency(clip, mtu=None),
-        "FFmpeg parser (CodecContext.parse)": _paced_latency(clip, framing="parser"),
-    }
-    print()
-    for name, lat in rows.items():
-        print(f"  {name:38s} median {np.median(lat):6.2f} ms  p95 {np.percentile(lat, 95):6.2f} ms  n={len(lat)}")
-    assert all(len(v) >= 15 for v in rows.values())
+def test_the_decode_latency_bench_measures_every_framing(capsys):
+    """`oavat bench decode-latency` (the figures live there): every row decodes every frame."""
+    from bench import decode_latency
+    assert decode_latency.main(["--frames", "6", "--fps", "60", "--json"]) == 0
+    import json
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert set(res["rows"]) == {"mtu", "idle_flush_5ms", "next_header", "ffmpeg_parser"}
+    assert res["rows"]["mtu"]["frames"] == 6                    # ours ends every AU on its short datagram
+    assert all(r["frames"] >= 5 and r["median_ms"] > 0 for r in res["rows"].values())   # held ones: the last
 
 
 def _frames_after_feeding(clip: Clip, k: int, **kw) -> int:
