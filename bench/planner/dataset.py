@@ -38,9 +38,9 @@ def split_of(index: np.ndarray, rule: str = "rotating20") -> np.ndarray:
 
     "rotating20": ``(index + index // 20) % 20`` 0 -> "val", 1 -> "test": each block of 20
     consecutive indices gives one sample to each, at a place that moves back by one per block, so
-    over any 100 consecutive indices val and test get every collector look (``index % 5``:
-    randomized when >= 2) and, over 60, every structure (``index % 3``) equally often, and small
-    data sets still get both splits. "mod20": ``index % 20``, the rule before session 41: since 5
+    every 100 consecutive indices (from a multiple of 20) give val and test each collector look
+    (``index % 5``: randomized when >= 2) once, every 1,200 each structure (``index % 3``)
+    equally often, and small data sets still get both splits. "mod20": ``index % 20``, the rule before session 41: since 5
     divides 20, its val and test samples (``index % 5`` 0 or 1) all have the default look.
     """
     if rule not in SPLIT_RULES:
