@@ -8,7 +8,9 @@ truth) and `bench.diagnoses` (the pipeline with a part replaced by the truth).
     oavat            the full pipeline: augmented prototype, gated EMA, confidence-aware Kalman
                      (image box + world-frame coasting), the peek's slide while the target is
                      partly hidden (since session 38), diffusion planner (the medoid of the
-                     draws its free-space critic predicts clear) on every plan tick
+                     draws its free-space critic predicts clear) on every plan tick; since
+                     session 41 the planner was fine-tuned on noisy box conditions (planner.pt;
+                     oavat-exact-box: the one before, planner-exact-box.pt)
     oavat-no-aug     prototype from the reference alone (no flips)
     oavat-no-ema     no online prototype enhancement
     oavat-avg-ema    running-average enhancement instead of EMA
@@ -20,7 +22,8 @@ truth) and `bench.diagnoses` (the pipeline with a part replaced by the truth).
                      so never direct pursuit: it always plans)
     oavat-world      the planner pair fine-tuned with hidden-target states the tracking world
                      renders in random arenas (`oavat planner world-states`; planner-world.pt,
-                     session 30); oavat-world-nobox its no-box ablation (planner-world-nobox.pt)
+                     session 30, from planner-exact-box.pt); oavat-world-nobox its no-box
+                     ablation (planner-world-nobox.pt)
     oavat-plan-on-prediction  the planner conditioned on the world-frame prediction itself
                      (plan_box_lead 1.0, the paper's choice and session 6's default) rather than
                      on the point halfway back to the last sighting
@@ -100,7 +103,8 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
     "oracle": ("steers on ground truth", GroundTruthOracle),
     "idle": ("does nothing", IdlePolicy),
     "fan": ("category-level detection + PID (Follow-Anything style)", FanPolicy),
-    "oavat": ("full OA-VAT pipeline", lambda: PipelinePolicy()),
+    "oavat": ("full OA-VAT pipeline (planner.pt: fine-tuned on noisy box conditions since session 41)",
+              lambda: PipelinePolicy()),
     "oavat-no-aug": ("prototype without flip augmentation", lambda: PipelinePolicy(augment=False)),
     "oavat-hsv-ratio": ("HSV stripes with the stripes' brightness ratios (hsv_stripes_v3)",
                         lambda: PipelinePolicy(descriptor={"ratio_bins": 6, "ratio_weight": 0.7})),
@@ -125,6 +129,12 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
                     lambda: PipelinePolicy(planner="world")),
     "oavat-world-nobox": ("the no-box planner fine-tuned the same way (planner-world-nobox.pt)",
                           lambda: PipelinePolicy(planner="world-nobox")),
+    "oavat-exact-box": ("the planner trained on exact boxes only (planner-exact-box.pt, the default until "
+                        "session 41)", lambda: PipelinePolicy(planner="exact-box")),
+    "oavat-ft3": ("control: planner-exact-box.pt fine-tuned 3 epochs on exact boxes as planner.pt was on noisy "
+                  "ones (planner-ft3.pt, not shipped: weights/README.md)", lambda: PipelinePolicy(planner="ft3")),
+    "oavat-nobox-ft3": ("control: planner-nobox.pt fine-tuned the same 3 epochs (planner-nobox-ft3.pt, not "
+                        "shipped: weights/README.md)", lambda: PipelinePolicy(planner="nobox-ft3")),
     "oavat-plan-on-prediction": ("planner conditioned on the prediction itself (plan_box_lead 1)",
                                  lambda: PipelinePolicy(overrides={"plan_box_lead": 1.0})),
     "oavat-plan-on-sighting": ("planner conditioned on the last sighting itself (plan_box_lead 0)",

@@ -106,3 +106,11 @@ def test_the_sight_selection_is_on_by_default_and_off_in_a_named_configuration()
     assert make_tracker("oavat")._planner_factory(0.1).planner.sight_select is True
     hook = make_tracker("oavat-no-sight-select")._planner_factory(0.1)
     assert hook.planner.sight_select is False and hook.planner.critic is not None   # the critic still selects
+
+
+def test_the_planner_before_the_noisy_box_fine_tune_is_a_named_configuration():
+    from bench.trackers import planner_checkpoint
+    pol = make_tracker("oavat-exact-box")
+    assert pol.planner_variant == "exact-box" and planner_checkpoint("exact-box").name == "planner-exact-box.pt"
+    assert pol._planner_factory(0.1).planner.uses_box
+    assert make_tracker("oavat").planner_variant == "full" and planner_checkpoint("full").name == "planner.pt"
