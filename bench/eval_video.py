@@ -14,8 +14,8 @@ image instead (the dominant candidate the segmenter finds in it, or the whole im
 none; several equally likely ones are refused before any sequence runs), and ``--prototype NPZ`` a
 prototype written by ``oavat prototype build`` (built with the same ``--descriptor``); then every
 frame counts. The descriptor is the CPU default (``hsv``, the HSV stripes, with the thresholds the
-service calibrates for it) or ``dinov3`` (``--descriptor-weights``: Meta's checkpoint file). The stamps are ``frame_index / fps`` (the video's fps, or ``--fps``
-for image folders, default 30).
+service calibrates for it) or ``dinov3`` (``--descriptor-weights``: Meta's checkpoint file).
+The stamps are ``frame_index / fps`` (the video's fps, or ``--fps`` for image folders, default 30).
 
 Notation (per frame, in the processed frame of size W x H; ``--resize-width`` scales frames and
 ground truth together): ground-truth box g = [cx, cy, w, h] px, action
@@ -49,7 +49,8 @@ forward instead). The authors score UAVDT this way (from its per-frame annotatio
 read the SOT ``*_gt.txt``), but VOT and DTB70 with ``eval_region_with_nan_policy``:
 **quadrant_nan_policy** is that one: the quadrant frames as above plus every frame whose ground
 truth is empty or NaN (the target absent; zero-size boxes stay skipped), which counts as correct
-iff the pipeline is not in TRACK there (it has not taken something else for the target). **quadrant_action**: the sign pattern of the action against the GT quadrant
+iff the pipeline is not in TRACK there (it has not taken something else for the target).
+**quadrant_action**: the sign pattern of the action against the GT quadrant
 relative to the image centre: frames with |ex| > dead_zone and |(H/2 - g.cy)/(H/2)| > dead_zone count;
 correct iff the horizontal action (as for CAR) points to the GT's side and v_vertical points up for
 a GT above the centre and down below it. Because our vertical set point is 0.62 H, targets between
