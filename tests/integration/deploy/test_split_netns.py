@@ -6,14 +6,13 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import pytest
-from processes import stop_process
+from processes import stop_processes
 
 pytestmark = pytest.mark.slow
 BIN = Path(sys.executable).parent
@@ -87,9 +86,7 @@ def test_remote_tracking_worker_in_its_own_namespace(worker_host, tmp_path):
         assert tel, f"the remote tracking worker never drove the commands; last telemetry: {lines[-1:]}"
         assert tel["workers"]["detection"] == "running"
     finally:
-        for p in (worker, serve):
-            p.send_signal(signal.SIGINT)
-        codes = [stop_process(p) for p in (worker, serve)]
+        codes = stop_processes(worker, serve)
         for f in logs.values():
             f.close()
     assert codes[1] == 0, (tmp_path / "serve.log").read_text()[-2000:]
