@@ -55,6 +55,9 @@ from bench.planner.scene import (STRUCTURES, SceneConfig, layout_to_arrays, occu
 
 log = logging.getLogger(__name__)
 
+# how readers split a data set by sample index (bench.planner.dataset.split_of), recorded per data set
+SPLIT_RULES = ("rotating20", "mod20")
+LEGACY_SPLIT_RULE = "mod20"   # the rule of a data set whose manifest names none (collected before session 41)
 FORMAT = "oavat-planning"
 VERSION = 3   # 2: the "near" field (CollectConfig.near_fraction); 3: "long_wall"
 FIELDS: dict[str, str] = {
@@ -133,8 +136,8 @@ class CollectConfig:
             raise ValueError(f"CollectConfig.near_distance_m must be (min, max) with 0 < min < max, got {self.near_distance_m}")
         if not 0.0 <= self.max_visible_fraction < 1.0:
             raise ValueError(f"CollectConfig.max_visible_fraction must be in [0, 1), got {self.max_visible_fraction}")
-        if self.split_rule not in ("rotating20", "mod20"):   # bench.planner.dataset.SPLIT_RULES
-            raise ValueError(f"CollectConfig.split_rule must be 'rotating20' or 'mod20', got {self.split_rule!r}")
+        if self.split_rule not in SPLIT_RULES:
+            raise ValueError(f"CollectConfig.split_rule must be one of {SPLIT_RULES}, got {self.split_rule!r}")
 
 
 def is_textured(index: int) -> bool:
@@ -264,7 +267,7 @@ def _claim(out: FsPath, cfg: "CollectConfig") -> None:
         raise ValueError(f"{out} holds shards but neither {CLAIM} nor manifest.json: use a new --out")
     else:
         theirs = mine
-    theirs.setdefault("split_rule", "mod20")   # folders begun before the rule was recorded used it
+    theirs.setdefault("split_rule", LEGACY_SPLIT_RULE)   # folders begun before the rule was recorded
     if theirs != mine:
         changed = sorted(k for k in set(theirs) | set(mine) if theirs.get(k) != mine.get(k))
         raise ValueError(f"{out} was collected with another configuration (differs in {', '.join(changed)}): "
@@ -363,7 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="share of samples whose tracker stands 1.8-3.2 m from the target (default 0: the shipped data set)")
     ap.add_argument("--long-wall-fraction", type=float, default=CollectConfig.long_wall_fraction,
                     help="share of single/double samples built of long thin walls like the occlusion maps' (default 0)")
-    ap.add_argument("--split-rule", choices=("rotating20", "mod20"), default=CollectConfig.split_rule,
+    ap.add_argument("--split-rule", choices=SPLIT_RULES, default=CollectConfig.split_rule,
                     help="how the readers split the samples into train / val / test by index (default rotating20: "
                          "each split with the whole mix of looks; mod20: the shipped checkpoints' data set, whose "
                          "val and test samples all have the default look)")

@@ -18,11 +18,9 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from bench.planner.collect import FIELDS, FORMAT, VERSION
+from bench.planner.collect import FIELDS, FORMAT, LEGACY_SPLIT_RULE, SPLIT_RULES, VERSION
 
 SPLITS = ("train", "val", "test")
-SPLIT_RULES = ("rotating20", "mod20")
-LEGACY_SPLIT_RULE = "mod20"   # the rule of a manifest that names none
 
 
 class DatasetError(ValueError):
