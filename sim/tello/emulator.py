@@ -17,6 +17,11 @@ itself and sends to (host, that same port)): set `Tello.CONTROL_UDP_PORT`,
 then set `tello.address = ("127.0.0.1", emulator_port)`; see
 `service.video.sources.TelloSource`, which does this.
 
+Faults (`TelloEmulator.faults`, `EmulatorFaults`; `--lose-commands` / `--lose-replies` /
+`--refuse`): a Wi-Fi link loses commands and replies, and a Tello answers "error" to a command it
+will not carry out; the service must stay safe through each, and tests drive the real djitellopy
+client through them.
+
 Threads: command receiver, state sender, video sender (all named, joined by `stop()`).
 """
 
@@ -31,7 +36,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -96,6 +101,25 @@ class EmulatorConfig:
             raise ValueError(f"width/height must be positive even numbers, got {self.width}x{self.height}")
 
 
+@dataclass(slots=True)
+class EmulatorFaults:
+    """Faults the emulator injects; changed at run time by tests (read by the threads at each
+    command or packet, so a change applies from the next one).
+
+    lost_commands: commands (first word, lower case) dropped on arrival: neither carried out
+        nor answered (the datagram lost on the way to the drone).
+    lost_replies: commands carried out whose reply is dropped (lost on the way back).
+    refused: commands answered "error" and not carried out (a Tello that will not, e.g. a
+        landing refused).
+    state_paused: no state packets while True (the link gone one way, or the drone silent).
+    """
+
+    lost_commands: set[str] = field(default_factory=set)
+    lost_replies: set[str] = field(default_factory=set)
+    refused: set[str] = field(default_factory=set)
+    state_paused: bool = False
+
+
 class TelloEmulator:
     """The emulator; `start()` binds and starts the threads, `stop()` joins them.
 
@@ -104,6 +128,7 @@ class TelloEmulator:
         camera: frame function (default `PanoramaCamera`); must return
             (config.height, config.width, 3) uint8 RGB.
         limits: drone kinematics.
+        faults: faults to inject (default none); also `self.faults`, changeable at run time.
     """
 
     def __init__(
@@ -111,8 +136,10 @@ class TelloEmulator:
         config: EmulatorConfig | None = None,
         camera: Camera | None = None,
         limits: DroneLimits | None = None,
+        faults: EmulatorFaults | None = None,
     ) -> None:
         self.config = cfg = config or EmulatorConfig()
+        self.faults = faults or EmulatorFaults()
         self.camera: Camera = camera or PanoramaCamera(cfg.width, cfg.height)
         self.drone = Drone(limits or DroneLimits())
         self._lock = threading.Lock()
@@ -125,7 +152,7 @@ class TelloEmulator:
         self._want_idr = False
         self._last_cmd_t = time.monotonic()
         self._threads: list[threading.Thread] = []
-        self.commands: deque[str] = deque(maxlen=1000)  # last commands received, for tests and logs
+        self.commands: deque[str] = deque(maxlen=1000)  # last datagrams received (lost ones too), for tests and logs
         self.frames_sent = 0
         self.datagrams_sent = 0
         self.port: int = 0
@@ -183,7 +210,6 @@ class TelloEmulator:
                 text = data.decode("utf-8", "replace").strip()
             except Exception:
                 continue
-            self._last_cmd_t = time.monotonic()
             self.commands.append(text)
             if self._client_ip != addr[0]:
                 self._client_ip = addr[0]
@@ -201,6 +227,21 @@ class TelloEmulator:
             return "error"
         cmd, args = parts[0].lower(), parts[1:]
         log.debug("command %r", text)
+        faults = self.faults
+        if cmd in faults.lost_commands:
+            log.info("fault: command %r lost", text)
+            return None
+        self._last_cmd_t = time.monotonic()   # the auto-land's clock: commands the drone got
+        if cmd in faults.refused:
+            log.info("fault: command %r refused", text)
+            return None if cmd in NO_REPLY else "error"
+        reply = self._apply(cmd, args, text)
+        if reply is not None and cmd in faults.lost_replies:
+            log.info("fault: reply %r to %r lost", reply, text)
+            return None
+        return reply
+
+    def _apply(self, cmd: str, args: list[str], text: str) -> str | None:
         try:
             with self._lock:
                 return self._handle_locked(cmd, args)
@@ -297,7 +338,7 @@ class TelloEmulator:
             if now >= next_state:
                 next_state = max(next_state + state_dt, now - state_dt)
                 ip = self._client_ip
-                if ip is not None:
+                if ip is not None and not self.faults.state_paused:
                     try:
                         self._out.sendto(state.tello_state_line().encode(), (ip, self._state_port))
                     except OSError as e:
@@ -360,8 +401,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="world: the simulator (people, obstacles); panorama: a light procedural scene")
     p.add_argument("--map", default="complex_room", help="simulator map for --camera world")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--lose-commands", type=_command_set, default=set(), metavar="CMD,...",
+                   help="fault: drop these commands on arrival (e.g. takeoff,land)")
+    p.add_argument("--lose-replies", type=_command_set, default=set(), metavar="CMD,...",
+                   help="fault: carry these commands out but never answer them")
+    p.add_argument("--refuse", type=_command_set, default=set(), metavar="CMD,...",
+                   help='fault: answer these commands "error" without carrying them out')
     p.add_argument("--log-level", default="INFO")
     return p
+
+
+def _command_set(text: str) -> set[str]:
+    """``"takeoff,Land"`` -> {"takeoff", "land"} (argparse type for the fault options)."""
+    cmds = {c.strip().lower() for c in text.split(",") if c.strip()}
+    if not cmds:
+        raise argparse.ArgumentTypeError("expected comma-separated command names, e.g. takeoff,land")
+    return cmds
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -384,7 +439,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if a.camera == "world":
         from sim.tello.world_camera import WorldCamera
         camera = WorldCamera(cfg.width, cfg.height, a.map, a.seed)
-    emu = TelloEmulator(cfg, camera=camera).start()
+    faults = EmulatorFaults(lost_commands=a.lose_commands, lost_replies=a.lose_replies, refused=a.refuse)
+    emu = TelloEmulator(cfg, camera=camera, faults=faults).start()
     print(f"sim-tello listening on udp://{cfg.host}:{emu.port}", flush=True)
     try:
         while not done.wait(0.5):

@@ -13,6 +13,7 @@ import logging
 import pytest
 
 from service.video.testing import free_udp_port
+from sim.tello.emulator import EmulatorConfig, TelloEmulator
 
 
 @pytest.fixture(scope="session")
@@ -27,3 +28,13 @@ def djitellopy_ports() -> tuple[int, int]:
     Tello.CONTROL_UDP_PORT = free_udp_port("0.0.0.0")
     Tello.STATE_UDP_PORT = free_udp_port("0.0.0.0")
     return Tello.CONTROL_UDP_PORT, Tello.STATE_UDP_PORT
+
+
+@pytest.fixture()
+def emulator(djitellopy_ports):
+    """A started `TelloEmulator` (320x240 at 30 FPS) sending state to djitellopy's state port."""
+    _, state_port = djitellopy_ports
+    emu = TelloEmulator(EmulatorConfig(port=0, state_port=state_port, video_port=free_udp_port(),
+                                       width=320, height=240, fps=30)).start()
+    yield emu
+    emu.stop()

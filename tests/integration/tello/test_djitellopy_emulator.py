@@ -35,15 +35,6 @@ def red_pixels(rgb: np.ndarray) -> int:
     return int(np.count_nonzero((r > 170) & (g < 90) & (b < 90)))
 
 
-@pytest.fixture()
-def emulator(djitellopy_ports):
-    _, state_port = djitellopy_ports
-    emu = TelloEmulator(EmulatorConfig(port=0, state_port=state_port, video_port=free_udp_port(),
-                                       width=W, height=H, fps=30)).start()
-    yield emu
-    emu.stop()
-
-
 def test_connect_battery_video_rc_land(emulator, djitellopy_ports):
     control_port, state_port = djitellopy_ports
     src = TelloSource("127.0.0.1", drone_port=emulator.port, local_control_port=control_port,

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sim.tello.drone import Drone, DroneState
-from sim.tello.emulator import EmulatorConfig, TelloEmulator
+from sim.tello.emulator import EmulatorConfig, TelloEmulator, build_parser
 from sim.tello.scene import PanoramaCamera
 
 
@@ -47,6 +47,29 @@ def test_non_finite_numbers_are_refused_and_the_state_stays_writable(emu):
     assert math.isfinite(emu.state.yaw)
     emu.state.tello_state_line()                  # what the state thread writes still writes
     assert h("command") == "ok" and h("rc 10 0 0 0") is None and emu.state.rc == (10, 0, 0, 0)
+
+
+def test_faults_lose_commands_lose_replies_and_refuse(emu):
+    h, f = emu.handle, emu.faults
+    f.lost_commands.add("takeoff")
+    t0 = emu._last_cmd_t
+    assert h("takeoff") is None and not emu.state.flying      # lost: not carried out, not answered
+    assert emu._last_cmd_t == t0                               # nor keeping the auto-land at bay
+    f.lost_commands.clear()
+    f.lost_replies.add("takeoff")
+    assert h("takeoff") is None and emu.state.flying           # carried out, the reply lost
+    f.refused.update({"land", "rc"})
+    assert h("land") == "error" and emu.state.flying           # refused: "error", still airborne
+    assert h("rc 50 0 0 0") is None and emu.state.rc == (0, 0, 0, 0)   # rc is never answered
+    f.refused.clear()
+    assert h("land") == "ok" and not emu.state.flying
+
+
+def test_the_fault_options():
+    a = build_parser().parse_args(["--lose-replies", "Takeoff, land", "--refuse", "land"])
+    assert a.lose_replies == {"takeoff", "land"} and a.refuse == {"land"} and a.lose_commands == set()
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["--refuse", ","])
 
 
 def test_a_video_format_the_encoder_would_refuse_is_refused_at_configuration():
