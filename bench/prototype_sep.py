@@ -12,12 +12,18 @@ views are those of a good tracker) and every ``--every``-th frame each person in
 category sensor (>= ``--min-pixels``) is described; the instance whose pixel count equals the
 target's (ground truth ``info["visible_pixels"]``, ties broken by IoU with the amodal box) is the
 target, the others are distractors (about half of them near-look-alikes, see `sim/people.py`).
-Ground truth is used only to label instances, never by a descriptor.
+On frames where the target shows no pixel at all (hidden or out of view) every instance is a
+distractor: those are the frames where a look-alike must not take the target's place. Frames where
+the target shows but no instance matches its pixel count (merged masks, or under ``--min-pixels``)
+cannot be labelled and are skipped. Ground truth is used only to label instances, never by a
+descriptor.
 
 Reported per backend and mode: mean cosine similarity of the prototype to the target instance
-(``target``), to the distractor instances (``distractor``) and ``margin`` = target - distractor.
-The table also gives rank-1 (target is the best match in frames with >= 2 people) and the
-5th percentile of the target similarity. Backends: ``hsv`` (always); ``fusion`` (HSV + ImageNet
+(``target``), to the distractor instances (``distractor``, pooled over instances, so a crowded
+frame weighs more) and ``margin`` = target - distractor. The table also gives rank-1 (target is
+the best match in frames with >= 2 people), the 5th percentile of the target similarity, and in
+``prototype_sep.json``'s extras the distractor mean over frames (each frame's mean, averaged:
+``distractor_frame_mean``) and over the target-less frames alone (``distractor_hidden``). Backends: ``hsv`` (always); ``fusion`` (HSV + ImageNet
 MobileNetV2, weights 0.5/0.5) when MobileNetV2 weights are given (``--mobilenet-weights`` or
 ``$OAVAT_MOBILENET_WEIGHTS``); ``hsv_v1`` (always: the same histograms with hard bins, the
 previous default); ``hsv_v3`` (always: the default's histograms plus the stripes' brightness
@@ -118,7 +124,8 @@ def collect(backends: dict[str, Any], maps: list[str], seeds: list[int], steps: 
     from algorithms.types import Candidate
     from sim import OraclePolicy, TrackingWorld, WorldConfig
 
-    acc = {b: {m: {"target": [], "distractor": [], "rank1": []} for m in MODES} for b in backends}
+    acc = {b: {m: {"target": [], "distractor": [], "rank1": [], "distractor_frames": [], "distractor_hidden": []}
+               for m in MODES} for b in backends}
     oracle = OraclePolicy()
     for map_name in maps:
         for seed in seeds:
@@ -137,18 +144,26 @@ def collect(backends: dict[str, Any], maps: list[str], seeds: list[int], steps: 
 
 def _frame(obs, info, backends, protos, acc, min_pixels, Candidate) -> None:
     inst = [(m, b) for m, b in (obs.instances or []) if int(m.sum()) >= min_pixels]
-    j = target_index(inst, info)
-    if j is None:
+    if not inst:
         return
+    hidden = int(info.get("visible_pixels", -1)) == 0   # the target shows nowhere: all are distractors
+    j = None if hidden else target_index(inst, info)
+    if j is None and not hidden:
+        return                                           # the target shows but cannot be labelled
     cands = [Candidate(np.asarray(b, float), m) for m, b in inst]
     for name, desc in backends.items():
         feats = desc.describe(obs.rgb, cands).astype(np.float64)
         for mode in MODES:
             s = feats @ protos[name][mode].astype(np.float64)
             a = acc[name][mode]
-            a["target"].append(float(s[j]))
-            others = np.delete(s, j)
+            others = s if j is None else np.delete(s, j)
             a["distractor"].extend(float(v) for v in others)
+            if others.size:
+                a["distractor_frames"].append(float(others.mean()))
+            if j is None:
+                a["distractor_hidden"].extend(float(v) for v in others)
+                continue
+            a["target"].append(float(s[j]))
             if others.size:
                 a["rank1"].append(bool(s[j] > others.max()))
 
@@ -168,8 +183,16 @@ def summarize(acc: dict) -> tuple[dict, dict]:
                 "n_rank1_frames": len(a["rank1"]),
                 "target_p05": round(float(np.percentile(a["target"], 5)), 4) if a["target"] else math.nan,
                 "distractor_p95": round(float(np.percentile(a["distractor"], 95)), 4) if a["distractor"] else math.nan,
+                "distractor_frame_mean": _mean(a.get("distractor_frames", [])),
+                "n_distractor_frames": len(a.get("distractor_frames", [])),
+                "distractor_hidden": _mean(a.get("distractor_hidden", [])),
+                "n_distractor_hidden": len(a.get("distractor_hidden", [])),
             }
     return out, extra
+
+
+def _mean(values: list) -> float:
+    return round(float(np.mean(values)), 4) if values else math.nan
 
 
 def plot(result: dict, path: Path) -> Path:

@@ -42,3 +42,35 @@ def test_target_index_uses_the_pixel_count_then_the_amodal_box():
     assert target_index(inst, {"visible_pixels": 4, "amodal_box": np.array([1.0, 1.0, 2.0, 2.0])}) == 0
     assert target_index(inst, {"visible_pixels": 5, "amodal_box": None}) is None
     assert target_index([], {"visible_pixels": 4}) is None
+
+
+def test_a_frame_without_the_target_counts_its_people_as_distractors_and_an_unlabelled_one_is_skipped():
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from algorithms.perception.descriptor import HSVStripeDescriptor
+    from algorithms.types import Candidate
+    from bench.prototype_sep import _frame, summarize
+
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 255, (60, 80, 3), dtype=np.uint8)
+    masks = []
+    for x0 in (5, 40):
+        m = np.zeros((60, 80), bool)
+        m[10:50, x0:x0 + 15] = True
+        masks.append((m, np.array([x0 + 7.5, 30.0, 15.0, 40.0])))
+    backends = {"hsv": HSVStripeDescriptor()}
+    proto = HSVStripeDescriptor().describe(rgb, [Candidate(masks[0][1], masks[0][0])])[0]
+    protos = {"hsv": {m: proto for m in MODES}}
+    acc = {"hsv": {m: {"target": [], "distractor": [], "rank1": [], "distractor_frames": [],
+                       "distractor_hidden": []} for m in MODES}}
+    obs = SimpleNamespace(rgb=rgb, instances=masks)
+    _frame(obs, {"visible_pixels": 0}, backends, protos, acc, 20, Candidate)        # hidden: 2 distractors
+    _frame(obs, {"visible_pixels": 7, "amodal_box": None}, backends, protos, acc, 20, Candidate)  # unlabelled
+    _frame(obs, {"visible_pixels": 600, "amodal_box": None}, backends, protos, acc, 20, Candidate)  # target 0
+    a = acc["hsv"]["raw"]
+    assert len(a["target"]) == 1 and a["target"][0] > 0.99 and a["rank1"] == [True]
+    assert len(a["distractor"]) == 3 and len(a["distractor_hidden"]) == 2 and len(a["distractor_frames"]) == 2
+    _, extra = summarize(acc)
+    assert extra["hsv"]["raw"]["n_distractor_hidden"] == 2 and extra["hsv"]["raw"]["n_distractor_frames"] == 2
