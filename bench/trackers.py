@@ -209,6 +209,8 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
     "oavat-map-slide": ("diagnosis: the world-frame coasting turns along the simulator's true obstacles",
                         PipelineMapSlide),
     "oavat-true-box": ("diagnosis: planner conditioned on the ground-truth box", lambda: PipelinePolicy(true_box=True)),
+    "oavat-exact-box-true-box": ("diagnosis: the exact-box planner (trained on true boxes only) conditioned on the "
+                                 "ground-truth box", lambda: PipelinePolicy(planner="exact-box", true_box=True)),
     "oavat-guided": ("planner draws guided off the critic's predicted obstacles while sampling",
                      lambda: PipelinePolicy(guidance=default_guidance())),
     "oavat-nobox-guided": ("the no-box planner, guided the same way",
