@@ -3,9 +3,10 @@
 #   bash deploy/install.sh          # runtime
 #   bash deploy/install.sh --dev    # runtime + test tools
 # Order matters:
-#  1. torch 2.13.0's CPU build first (an unpinned torch, or PyPI's plain torch==2.13.0 on Linux,
-#     is a multi-GB CUDA build): from the configured indexes / find-links when they hold it (a
-#     local wheel mirror), else from PyTorch's CPU index (OAVAT_TORCH_INDEX to use another).
+#  1. torch 2.13.0's CPU build first, unless .venv already holds a torch 2.13 / 2.14 (an unpinned
+#     torch, or PyPI's plain torch==2.13.0 on Linux, is a multi-GB CUDA build): from the configured
+#     indexes / find-links when they hold it (a local wheel mirror), else from PyTorch's CPU index
+#     (OAVAT_TORCH_INDEX to use another).
 #  2. the project (editable).
 #  3. djitellopy drags in the GUI `opencv-python`, which overwrites the headless build's
 #     `cv2` folder and needs libGL: remove it and reinstall the headless build on top.
@@ -19,7 +20,9 @@ if [ ! -x .venv/bin/python ]; then
 fi
 pip() { .venv/bin/python -m pip "$@"; }
 pip install -q --upgrade pip
-if ! .venv/bin/python -c "import torch" 2>/dev/null; then
+# a torch already in .venv is kept when pyproject's range (>=2.13,<2.15) takes it (a CUDA build a
+# GPU machine installed first, say); another version would make pip pull PyPI's CUDA build below
+if ! .venv/bin/python -c "import sys, torch; v = tuple(int(x) for x in torch.__version__.split('+')[0].split('.')[:2]); sys.exit(0 if (2, 13) <= v < (2, 15) else 1)" 2>/dev/null; then
   if ! pip install -q "torch==2.13.0+cpu" 2>/dev/null; then
     index=${OAVAT_TORCH_INDEX:-https://download.pytorch.org/whl/cpu}
     echo "install.sh: no torch 2.13.0+cpu on the configured indexes; trying ${index}" >&2

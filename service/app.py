@@ -32,7 +32,7 @@ from protocol import (
     CategoryLabels, FrameHeader, Health, Keys, MessageDecoder, OperatorReply, OperatorRequest,
     PlannedPath, Telemetry, TrackState, VelocityCommand, encode, encode_frame,
 )
-from protocol.auth import RequestVerifier
+from protocol.auth import RequestVerifier, sign_reply
 from protocol.bus import BusConfig, open_session
 from service.config import ServiceConfig
 from service.merge import BoxController, Command, CommandMerger, PathTracker
@@ -75,7 +75,7 @@ class GroundStation:
         self.loop: Optional[asyncio.AbstractEventLoop] = None
         self._tasks: set[asyncio.Task] = set()
         self._entities: list[Any] = []
-        self._verifier = RequestVerifier(cfg.operator.secret, cfg.operator.max_clock_skew_s)
+        self._verifier = RequestVerifier(cfg.operator.secret, cfg.operator.max_clock_skew_s, vehicle=cfg.vehicle)
         self._target_image: Optional[bytes] = (
             Path(cfg.reference_image).read_bytes() if cfg.reference_image else None)
         self._landing = False
@@ -290,7 +290,9 @@ class GroundStation:
             try:  # this loop is the fail-safe: nothing that goes wrong in one round may end it
                 if self.clock() - self._last_command_at > 0.15:
                     self._send(self.merger.command(self.clock()), None)
-                if self.supervisor is not None:
+                # not while stopping: workers that end then (a signal to the whole process group,
+                # or the stop itself) must not be restarted in the middle of the landing
+                if self.supervisor is not None and self.lifecycle is not Lifecycle.STOPPING:
                     self.supervisor.poll()
             except Exception:
                 log.exception("watchdog round failed (the watchdog keeps running)")
@@ -361,10 +363,12 @@ class GroundStation:
                     reply = OperatorReply(request_id=req.request_id, ok=False, message=f"refused: {refused}")
                 else:
                     reply = await self._dispatch(req)
+                # signed, so that a client can tell the service's answer from anyone else's
+                reply = sign_reply(reply, req.nonce, self.cfg.operator.secret)
             query.reply(query.key_expr, encode(reply))
-        except Exception as exc:
+        except Exception:
             log.exception("operator query failed")
-            query.reply_err(f"{type(exc).__name__}: {exc}".encode())
+            query.reply_err(b"operator request failed in the service (see its log)")
         finally:
             query.drop()
 

@@ -25,6 +25,7 @@ from service.config import WorkersConfig
 log = logging.getLogger(__name__)
 
 STARTUP_GRACE_S = 30.0  # importing torch and opening Zenoh can take seconds on a loaded CPU
+WITHHELD_ENV = ("OAVAT_SECRET",)   # environment variables the workers do not get
 
 
 @dataclass
@@ -55,7 +56,9 @@ class Supervisor:
         self._dying: list[tuple[str, subprocess.Popen, float, bool]] = []
 
     def _spawn(self, w: WorkerProcess, now: float) -> None:
-        w.proc = subprocess.Popen(w.argv, stdin=subprocess.DEVNULL, start_new_session=True)
+        # the workers need no operator secret (one of them may run a user's tracker checkout)
+        env = {k: v for k, v in os.environ.items() if k not in WITHHELD_ENV}
+        w.proc = subprocess.Popen(w.argv, stdin=subprocess.DEVNULL, start_new_session=True, env=env)
         w.started_at, w.last_health, w.state, w.restart_at = now, None, "starting", None
         log.info("started worker %s (pid %d)", w.name, w.proc.pid)
 

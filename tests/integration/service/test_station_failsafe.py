@@ -22,7 +22,7 @@ pytestmark = pytest.mark.slow
 def _cfg():
     return load_config(env={}, overrides={
         "listen": f"tcp/127.0.0.1:{free_tcp_port()}", "source.kind": "sim", "source.fps": 15,
-        "source.sim_map": "simple_room", "operator.secret": "s", "auto_arm": True, "workers.enabled": ""})
+        "source.sim_map": "simple_room", "operator.secret": "unit-test-secret-0123", "auto_arm": True, "workers.enabled": ""})
 
 
 def test_a_broken_merge_and_a_failed_landing_leave_the_watchdog_landing_the_drone():
@@ -112,5 +112,33 @@ def test_a_stopping_station_refuses_operator_commands_but_answers_status():
             assert not drone.flying
             reply = await st._dispatch(make_request("takeoff", "s"))   # stopped: still refused
             assert not reply.ok and not drone.flying
+
+    asyncio.run(scenario())
+
+
+def test_the_watchdog_does_not_restart_workers_while_the_station_stops():
+    from service.app import Lifecycle
+
+    class _Supervisor:   # what the watchdog calls; counts the polls
+        polls = 0
+
+        def poll(self):
+            self.polls += 1
+
+    async def scenario():
+        asm = assemble(_cfg())
+        st = asm.station
+        await st.start()
+        try:
+            st.supervisor = sup = _Supervisor()
+            await wait_for(lambda: sup.polls >= 2, 5, "polled while running")
+            st.lifecycle = Lifecycle.STOPPING   # as stop() sets it before hovering and landing
+            polls = sup.polls
+            await asyncio.sleep(0.5)
+            assert sup.polls == polls
+        finally:
+            st.lifecycle = Lifecycle.RUNNING
+            st.supervisor = None
+            await st.stop()
 
     asyncio.run(scenario())

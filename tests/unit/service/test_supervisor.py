@@ -45,3 +45,17 @@ def test_a_silent_worker_is_killed_without_waiting_and_reaped_later(monkeypatch)
         monkeypatch.undo()
         sup.stop(timeout_s=2.0)
     assert w.proc.poll() is not None
+
+
+def test_workers_do_not_get_the_operator_secret(monkeypatch, tmp_path):
+    monkeypatch.setenv("OAVAT_SECRET", "the-operator-secret-123")
+    monkeypatch.setenv("OAVAT_KEPT", "kept")
+    out = tmp_path / "env.txt"
+    code = f"import os; open({str(out)!r}, 'w').write(os.environ.get('OAVAT_SECRET', '-') + ' ' + os.environ.get('OAVAT_KEPT', '-'))"
+    sup = Supervisor(WorkersConfig(enabled=("tracking",)), {"tracking": [sys.executable, "-c", code]})
+    sup.start()
+    try:
+        sup.workers["tracking"].proc.wait(30)
+    finally:
+        sup.stop()
+    assert out.read_text() == "- kept"
