@@ -19,6 +19,14 @@ from typing import Any, Mapping, Optional
 from protocol.keys import validate_vehicle
 
 
+def _ports(obj: Any, *names: str) -> None:
+    """Each field must be a UDP/TCP port, 1..65535."""
+    for n in names:
+        v = getattr(obj, n)
+        if not (isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 65535):
+            raise ValueError(f"{type(obj).__name__}.{n} must be a port in 1..65535, got {v!r}")
+
+
 def _positive(obj: Any, *names: str) -> None:
     """Each field must be a finite number > 0 (an infinite timeout would switch a fail-safe off)."""
     for n in names:
@@ -53,8 +61,11 @@ class SourceConfig:
         if self.kind not in ("sim", "tello", "udp", "file"):
             raise ValueError(f"source.kind must be sim, tello, udp or file, got {self.kind!r}")
         _positive(self, "fps", "sim_width", "sim_height")
+        _ports(self, "port", "tello_command_port", "tello_local_port", "tello_state_port")
         if self.kind == "file" and not self.path:
             raise ValueError("source.path is required when source.kind is 'file'")
+        if self.kind == "file" and not Path(self.path).expanduser().is_file():
+            raise FileNotFoundError(f"source.path: no such video file: {self.path}")
 
 
 @dataclass(frozen=True)
@@ -127,6 +138,9 @@ class WorkersConfig:
                 raise ValueError(f"workers.enabled: unknown worker {w!r}")
         _positive(self, "frame_width", "silent_timeout_s", "restart_backoff_s",
                   "restart_backoff_max_s", "stop_timeout_s")
+        if self.restart_backoff_s > self.restart_backoff_max_s:
+            raise ValueError(f"workers.restart_backoff_s ({self.restart_backoff_s}) must be <= "
+                             f"workers.restart_backoff_max_s ({self.restart_backoff_max_s})")
         if self.segmenter not in ("auto", "sim", "ssd", "yoloe"):
             raise ValueError(f"workers.segmenter must be auto, sim, ssd or yoloe, got {self.segmenter!r}")
         if self.descriptor not in ("hsv", "dinov3"):
@@ -154,13 +168,24 @@ class WorkersConfig:
 @dataclass(frozen=True)
 class OperatorConfig:
     """Operator interface: requests must carry HMAC-SHA256 with this secret. An empty secret
-    refuses every request (there is no unauthenticated mode)."""
+    refuses every request (there is no unauthenticated mode); a set one has at least
+    ``MIN_SECRET_CHARS`` characters (e.g. ``openssl rand -hex 32``). ``max_clock_skew_s``: how far a
+    request's wall-clock stamp may lie in the past (the future side is ``FUTURE_SKEW_S`` at most),
+    ``MAX_SKEW_S`` at most: the window is what the nonce memory must cover."""
+
+    MIN_SECRET_CHARS = 16
+    MAX_SKEW_S = 300.0
 
     secret: str = ""
     max_clock_skew_s: float = 30.0
 
     def __post_init__(self) -> None:
         _positive(self, "max_clock_skew_s")
+        if self.max_clock_skew_s > self.MAX_SKEW_S:
+            raise ValueError(f"operator.max_clock_skew_s must be <= {self.MAX_SKEW_S:g} s, got {self.max_clock_skew_s}")
+        if self.secret and len(self.secret) < self.MIN_SECRET_CHARS:
+            raise ValueError(f"operator.secret must have at least {self.MIN_SECRET_CHARS} characters "
+                             f"(e.g. `openssl rand -hex 32`), got {len(self.secret)}")
 
 
 DEFAULT_LISTEN = ("tcp/127.0.0.1:7447",)   # the service's endpoint without listen or a zenoh_config file
@@ -187,6 +212,8 @@ class ServiceConfig:
     def __post_init__(self) -> None:
         validate_vehicle(self.vehicle)
         _positive(self, "telemetry_hz")
+        from protocol.bus import BusConfig
+        BusConfig(mode=self.bus_mode, listen=self.listen, connect=self.connect)   # mode and endpoints
         if self.reference_image and not Path(self.reference_image).is_file():
             raise FileNotFoundError(f"reference_image not found: {self.reference_image}")
         if self.zenoh_config and not Path(self.zenoh_config).is_file():
@@ -217,32 +244,62 @@ _SECTIONS = {"source": SourceConfig, "merge": MergeConfig, "rc": RcConfig,
 
 
 def _coerce(cls: type, name: str, value: Any) -> Any:
+    """``value`` (TOML's, or the environment's / the command line's text) as the option's type, the
+    type of its default; ValueError naming the option otherwise (TOML's ``secret = 12345`` or
+    ``frame_width = 320.0`` would otherwise reach the code as the wrong type)."""
     fld = {f.name: f for f in dataclasses.fields(cls)}.get(name)
     if fld is None:
         raise ValueError(f"unknown option {cls.__name__}.{name}")
     default = fld.default if fld.default is not dataclasses.MISSING else fld.default_factory()
-    if isinstance(value, str):
-        text = value.strip()
-        try:
-            if isinstance(default, bool):
-                if text.lower() in ("1", "true", "yes", "on"):
-                    return True
-                if text.lower() in ("0", "false", "no", "off"):
-                    return False
-                raise ValueError("expected true/false, yes/no, on/off or 1/0")
-            if isinstance(default, int):
-                as_float = float(text)
-                if not as_float.is_integer():
-                    raise ValueError("expected a whole number")
-                return int(as_float)
-            if isinstance(default, float):
-                return float(text)
-        except ValueError as exc:
-            raise ValueError(f"option {cls.__name__}.{name}: cannot read {value!r}: {exc}") from None
-        if isinstance(default, tuple):
-            return tuple(v for v in value.split(",") if v)
-    if isinstance(default, tuple) and isinstance(value, list):
-        return tuple(value)
+    if not isinstance(value, str):
+        return _typed(cls, name, default, value)
+    text = value.strip()
+    try:
+        if isinstance(default, bool):
+            if text.lower() in ("1", "true", "yes", "on"):
+                return True
+            if text.lower() in ("0", "false", "no", "off"):
+                return False
+            raise ValueError("expected true/false, yes/no, on/off or 1/0")
+        if isinstance(default, int):
+            as_float = float(text)
+            if not as_float.is_integer():
+                raise ValueError("expected a whole number")
+            return int(as_float)
+        if isinstance(default, float):
+            return float(text)
+    except ValueError as exc:
+        raise ValueError(f"option {cls.__name__}.{name}: cannot read {value!r}: {exc}") from None
+    if isinstance(default, tuple):
+        return tuple(v.strip() for v in value.split(",") if v.strip())
+    return value
+
+
+def _typed(cls: type, name: str, default: Any, value: Any) -> Any:
+    """A non-text value checked against the default's type (bool is not a number here)."""
+    what = f"option {cls.__name__}.{name}"
+    if isinstance(default, bool):
+        if isinstance(value, bool):
+            return value
+        raise ValueError(f"{what}: expected true or false, got {value!r}")
+    if isinstance(default, int):
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        raise ValueError(f"{what}: expected a whole number, got {value!r}")
+    if isinstance(default, float):
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        raise ValueError(f"{what}: expected a number, got {value!r}")
+    if isinstance(default, tuple):
+        if isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value):
+            return tuple(v.strip() for v in value if v.strip())
+        raise ValueError(f"{what}: expected a list of strings, got {value!r}")
+    if isinstance(default, str) or default is None:   # None: an optional path (zenoh_config)
+        if isinstance(value, str) or (default is None and value is None):
+            return value
+        raise ValueError(f"{what}: expected a string, got {value!r}")
     return value
 
 

@@ -35,7 +35,7 @@ def _children(pid: int) -> list[int]:
 def test_serve_telemetry_operator_and_clean_sigint(tmp_path):
     port = free_tcp_port()
     ep = f"tcp/127.0.0.1:{port}"
-    env = {**os.environ, "OAVAT_SECRET": "e2e-secret", "OAVAT_LOG_LEVEL": "INFO"}
+    env = {**os.environ, "OAVAT_SECRET": "e2e-test-secret-0123", "OAVAT_LOG_LEVEL": "INFO"}
     log = open(tmp_path / "serve.log", "w")
     serve = subprocess.Popen([_exe("oavat-serve"), "--source", "sim", "--listen", ep,
                               "--set", "workers.enabled=detection,tracking", "--set", "source.fps=10"],

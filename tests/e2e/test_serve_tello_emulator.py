@@ -28,7 +28,7 @@ def _telemetry(ep: str, n: int, env) -> list[dict]:
 
 
 def test_service_flies_the_emulated_tello(tmp_path):
-    env = {**os.environ, "OAVAT_SECRET": "tello-secret"}
+    env = {**os.environ, "OAVAT_SECRET": "tello-test-secret-0123"}
     emu_port, state_port, video_port, local_port = (free_udp_port() for _ in range(4))
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     emu_log, serve_log = open(tmp_path / "emu.log", "w"), open(tmp_path / "serve.log", "w")

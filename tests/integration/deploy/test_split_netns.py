@@ -56,7 +56,7 @@ def test_remote_tracking_worker_in_its_own_namespace(worker_host, tmp_path):
 
     ns, host_ip, _ = worker_host
     ep = f"tcp/{host_ip}:{free_tcp_port()}"
-    env = {**os.environ, "OAVAT_SECRET": "split-secret", "PYTHONPATH": str(REPO)}
+    env = {**os.environ, "OAVAT_SECRET": "split-test-secret-0123", "PYTHONPATH": str(REPO)}
     with TrackingWorld(WorldConfig(map_name="simple_room", seed=0)) as world:
         world.reset(0)
         (tmp_path / "target.png").write_bytes(reference_cutout(world))

@@ -25,7 +25,7 @@ from service.operator_client import request
 from service.sim_drone import reference_cutout
 
 pytestmark = pytest.mark.slow
-SECRET = "test-secret"
+SECRET = "station-test-secret-0123"
 
 
 def _cfg(**extra):

@@ -34,6 +34,43 @@ def test_bad_values_name_the_field(bad, match):
         load_config(env={}, overrides=bad)
 
 
+@pytest.mark.parametrize("toml,match", [
+    ('[operator]\nsecret = 12345\n', "OperatorConfig.secret: expected a string"),
+    ('auto_arm = 1\n', "ServiceConfig.auto_arm: expected true or false"),
+    ('[workers]\nframe_width = 320.5\n', "WorkersConfig.frame_width: expected a whole number"),
+    ('[workers]\nplanner_ddim_steps = true\n', "planner_ddim_steps: expected a whole number"),
+    ('[source]\nhost = 5\n', "SourceConfig.host: expected a string"),
+    ('[merge]\nslew_v = "fast"\n', "MergeConfig.slew_v: cannot read"),
+    ('listen = [5]\n', "ServiceConfig.listen: expected a list of strings"),
+    ('[source]\nport = 70000\n', "SourceConfig.port must be a port"),
+    ('[source]\ntello_state_port = 0\n', "SourceConfig.tello_state_port must be a port"),
+    ('bus_mode = "bogus"\n', "bus mode must be peer, client or router"),
+    ('listen = ["127.0.0.1:7447"]\n', "endpoint must look like"),
+    ('[workers]\nrestart_backoff_s = 20.0\n', "restart_backoff_s .* must be <="),
+    ('[operator]\nmax_clock_skew_s = 1e12\n', "max_clock_skew_s must be <= 300"),
+    ('[operator]\nsecret = "short"\n', "at least 16 characters"),
+])
+def test_toml_values_of_the_wrong_type_or_range_are_refused_naming_the_option(tmp_path, toml, match):
+    f = tmp_path / "oavat.toml"
+    f.write_text(toml)
+    with pytest.raises(ValueError, match=match):
+        load_config(f, env={})
+
+
+def test_toml_numbers_and_lists_become_the_options_types(tmp_path):
+    f = tmp_path / "oavat.toml"
+    f.write_text('listen = [" tcp/127.0.0.1:7447 ", ""]\n[workers]\nframe_width = 320.0\n[merge]\nslew_v = 2\n')
+    cfg = load_config(f, env={}, overrides={"connect": "tcp/10.0.0.1:7447, tcp/10.0.0.2:7447"})
+    assert cfg.workers.frame_width == 320 and type(cfg.workers.frame_width) is int
+    assert cfg.merge.slew_v == 2.0 and type(cfg.merge.slew_v) is float
+    assert cfg.listen == ("tcp/127.0.0.1:7447",) and cfg.connect == ("tcp/10.0.0.1:7447", "tcp/10.0.0.2:7447")
+
+
+def test_a_file_source_must_exist(tmp_path):
+    with pytest.raises(FileNotFoundError, match="source.path: no such video file"):
+        load_config(env={}, overrides={"source.kind": "file", "source.path": str(tmp_path / "none.mp4")})
+
+
 def test_oavat_variables_that_are_not_options_are_left_alone(tmp_path):
     # OAVAT_CONFIG is read by oavat-serve itself (the systemd unit sets it); a script's own
     # OAVAT_* variable is none of ours either
