@@ -188,28 +188,42 @@ class Telemetry(_Base, tag="telemetry"):
 
 
 class OperatorRequest(_Base, tag="op_request"):
-    """An operator request. `auth` is HMAC-SHA256 (hex) over `signing_bytes()`, keyed with the
-    service's shared secret. `wall` and `nonce` bound replay (the service refuses old or reused)."""
+    """An operator request for `vehicle`. `auth` is HMAC-SHA256 (hex) over `signing_bytes()`, keyed
+    with the service's shared secret. `wall` (s since the epoch) and `nonce` bound replay (the
+    service refuses old, reused, or another vehicle's)."""
 
     op: str
     request_id: str
     wall: float
     nonce: str
+    vehicle: str = ""
     payload: bytes = b""
     auth: str = ""
 
     def signing_bytes(self) -> bytes:
         """Canonical bytes covered by the HMAC: every field except `auth`."""
         return msgspec.msgpack.encode(
-            [self.v, self.op, self.request_id, self.wall, self.nonce, self.payload]
+            ["op_request", self.v, self.vehicle, self.op, self.request_id, self.wall, self.nonce, self.payload]
         )
 
 
 class OperatorReply(_Base, tag="op_reply"):
+    """The service's answer to one request (`request_id`). `auth` is HMAC-SHA256 (hex) over
+    `signing_bytes(request_nonce)` with the same secret, so a client knows the answer is the
+    service's and to its own request ("" when the service has no secret to sign with)."""
+
     request_id: str
     ok: bool
     message: str = ""
     status: dict[str, str] = {}
+    auth: str = ""
+
+    def signing_bytes(self, request_nonce: str) -> bytes:
+        """Canonical bytes covered by the HMAC: every field except `auth`, and the request's nonce."""
+        return msgspec.msgpack.encode(
+            ["op_reply", self.v, self.request_id, request_nonce, self.ok, self.message,
+             sorted(self.status.items())]
+        )
 
 
 MESSAGE_TYPES: tuple[type, ...] = (

@@ -109,9 +109,24 @@ def assemble(cfg: ServiceConfig, supervise: bool = True) -> Assembly:
 
 
 async def serve(cfg: ServiceConfig, seconds: Optional[float] = None) -> int:
-    asm = assemble(cfg)
+    """Run the station until a signal (or ``seconds``). Exit code: 0 stopped, 1 the bus or the
+    video source could not start (a port in use, an address this host lacks: logged as one line)."""
+    from protocol.bus import BusUnavailable
+
+    try:
+        asm = assemble(cfg)
+    except OSError as exc:   # e.g. a UDP source bound to an address this host does not have
+        hint = " (for udp, source.host is the local address to bind, e.g. 0.0.0.0)" if cfg.source.kind == "udp" else ""
+        log.error("cannot set up the source %s (%s): %s%s", cfg.source.kind, cfg.source.host, exc, hint)
+        return 1
     st = asm.station
-    await st.start()
+    try:
+        await st.start()
+    except (BusUnavailable, OSError) as exc:
+        log.error("cannot start the station's bus (listen %s): %s", ", ".join(cfg.listen_endpoints()), exc)
+        await st.stop()
+        await asyncio.to_thread(asm.stop_source)
+        return 1
     st.install_signal_handlers()
     try:
         await asyncio.to_thread(asm.start_source)

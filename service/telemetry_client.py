@@ -1,6 +1,9 @@
 """`oavat telemetry`: subscribe to a vehicle's telemetry and print (or record) JSON lines.
 
     oavat telemetry [--connect tcp/HOST:7447] [--vehicle tello] [--record FILE] [--count N] [--seconds S]
+
+Exit code: 0 (messages received, or none asked for), 1 (--count / --seconds ran out with none),
+2 (a bad command line, or no router to connect to).
 """
 from __future__ import annotations
 
@@ -28,13 +31,21 @@ def main(argv: Optional[list[str]] = None) -> int:
     args = parser.parse_args(argv)
     if not args.connect and not args.listen:
         args.connect = ["tcp/127.0.0.1:7447"]
-    try:
-        session = open_session(bus_from_args(args), retry_s=args.connect_timeout)
-    except BusUnavailable as exc:
+    try:   # everything that can be wrong with the command line, before a session is opened
+        keys = Keys(args.vehicle)
+        bus = bus_from_args(args)
+        out = open(args.record, "a", encoding="utf-8") if args.record else sys.stdout
+    except (ValueError, OSError) as exc:
         print(f"oavat telemetry: {exc}", file=sys.stderr)
         return 2
+    try:
+        session = open_session(bus, retry_s=args.connect_timeout)
+    except BusUnavailable as exc:
+        print(f"oavat telemetry: {exc}", file=sys.stderr)
+        if out is not sys.stdout:
+            out.close()
+        return 2
     dec = MessageDecoder(Telemetry)
-    out = open(args.record, "a", encoding="utf-8") if args.record else sys.stdout
     received = 0
     done = threading.Event()
     lock = threading.Lock()
@@ -53,7 +64,7 @@ def main(argv: Optional[list[str]] = None) -> int:
             if args.count and received >= args.count:
                 done.set()
 
-    sub = session.declare_subscriber(Keys(args.vehicle).telemetry, on_sample)
+    sub = session.declare_subscriber(keys.telemetry, on_sample)
     deadline = time.monotonic() + args.seconds if args.seconds else None
     try:
         while not done.wait(0.2):
@@ -62,6 +73,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     except KeyboardInterrupt:
         pass
     finally:
+        with lock:   # undeclare() does not wait for a callback already running: it must not write after
+            done.set()
         sub.undeclare()
         session.close()
         if out is not sys.stdout:
