@@ -170,8 +170,8 @@ class OperatorConfig:
     """Operator interface: requests must carry HMAC-SHA256 with this secret. An empty secret
     refuses every request (there is no unauthenticated mode); a set one has at least
     ``MIN_SECRET_CHARS`` characters (e.g. ``openssl rand -hex 32``). ``max_clock_skew_s``: how far a
-    request's wall-clock stamp may lie in the past (the future side is ``FUTURE_SKEW_S`` at most),
-    ``MAX_SKEW_S`` at most: the window is what the nonce memory must cover."""
+    request's wall-clock stamp may lie from the service's clock, either way (``MAX_SKEW_S`` at most:
+    the service remembers every nonce for that long, see `protocol.auth.RequestVerifier`)."""
 
     MIN_SECRET_CHARS = 16
     MAX_SKEW_S = 300.0
