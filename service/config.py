@@ -9,6 +9,8 @@ Environment variables: `OAVAT_<SECTION>__<FIELD>` (e.g. `OAVAT_MERGE__TRACK_TIME
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import logging
 import math
 import os
 import tomllib
@@ -17,6 +19,8 @@ from pathlib import Path
 from typing import Any, Mapping, Optional
 
 from protocol.keys import validate_vehicle
+
+log = logging.getLogger(__name__)
 
 
 def _ports(obj: Any, *names: str) -> None:
@@ -336,7 +340,13 @@ def load_config(path: Optional[str | Path] = None, env: Optional[Mapping[str, st
             continue
         dotted = name[len("OAVAT_"):].lower().replace("__", ".")
         if "." not in dotted and dotted not in top_level:
-            continue  # another OAVAT_* variable (a tool's, a script's), not a config option
+            # another OAVAT_* variable (a tool's, a script's), not a config option; but say so
+            # when it looks like a misspelt one (OAVAT_TELEMETRY_HZZ would change nothing)
+            near = difflib.get_close_matches(dotted, sorted(top_level | set(_SECTIONS)), n=1, cutoff=0.8)
+            if near:
+                log.warning("%s is not a configuration option (did you mean OAVAT_%s%s?); ignored",
+                            name, near[0].upper(), "__FIELD" if near[0] in _SECTIONS else "")
+            continue
         _apply_dotted(raw, dotted, value)
     if "OAVAT_SECRET" in env:
         raw.setdefault("operator", {})["secret"] = env["OAVAT_SECRET"]

@@ -157,3 +157,11 @@ def test_the_peek_switch_reaches_the_tracking_worker():
     p = argparse.ArgumentParser()
     _args(p)
     assert p.parse_args([]).peek and not p.parse_args(["--no-peek"]).peek
+
+
+def test_a_misspelt_top_level_variable_is_warned_about_not_silently_ignored(caplog):
+    with caplog.at_level("WARNING", logger="service.config"):
+        cfg = load_config(env={"OAVAT_TELEMETRY_HZZ": "50", "OAVAT_DINOV3_WEIGHTS": "x.pth"})
+    assert cfg.telemetry_hz == 10.0
+    assert "OAVAT_TELEMETRY_HZZ is not a configuration option (did you mean OAVAT_TELEMETRY_HZ?)" in caplog.text
+    assert "DINOV3" not in caplog.text   # a tool's own variable, nothing like an option
