@@ -5,7 +5,7 @@
 Feeds 960x720 H.264 (libx264 zerolatency, Tello-style 1460-byte datagrams) over loopback UDP
 at `--fps` into the real service (UDP source, decoder thread, Zenoh fan-out, command merge)
 with a real tracking worker process, fed at 10 Hz by a colour-threshold detector with the real
-CPU descriptor (standing in for the detection worker), so the worker really tracks. Three runs, side by side on the same stream:
+CPU descriptor (standing in for the detection worker), so the worker really tracks. Four runs, side by side on the same stream:
 
 1. async: the service as deployed; latency = last datagram of a frame -> its command sent;
 2. stall: the same, with the tracking worker frozen (SIGSTOP) for `--stall-seconds` mid-run;
@@ -272,10 +272,10 @@ def main(argv: Optional[list[str]] = None) -> int:
     frames = encode_loop(args.fps, gop, 4 * gop)
     import uvloop
 
-    print(f"[1/3] async service, {args.seconds:.0f} s at {args.fps:.0f} FPS ...", flush=True)
+    print(f"[1/4] async service, {args.seconds:.0f} s at {args.fps:.0f} FPS ...", flush=True)
     a = uvloop.run(run_service(frames, args.fps, args.seconds, None))
     stall_total = max(args.stall_seconds + 3.0, min(args.seconds, 8.0))
-    print(f"[2/3] async service with the tracking worker frozen for {args.stall_seconds:.1f} s ...", flush=True)
+    print(f"[2/4] async service with the tracking worker frozen for {args.stall_seconds:.1f} s ...", flush=True)
     s = uvloop.run(run_service(frames, args.fps, stall_total, (1.5, args.stall_seconds)))
     print("[3/4] synchronous baseline (decode + track + command in one loop) ...", flush=True)
     b = run_sync(frames, args.fps, args.seconds)
