@@ -13,20 +13,13 @@ import time
 import numpy as np
 import pytest
 
+from polling import wait_until
+
 from service.video.sources import TelloSource
 from service.video.testing import free_udp_port
 from sim.tello.emulator import EmulatorConfig, TelloEmulator
 
 W, H = 320, 240
-
-
-def wait_until(pred, timeout: float = 5.0, step: float = 0.02) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(step)
-    return pred()
 
 
 def red_pixels(rgb: np.ndarray) -> int:

@@ -8,18 +8,11 @@ import time
 import numpy as np
 import pytest
 
+from polling import wait_until
+
 from service.config import RcConfig
 from service.vehicle import TelloVehicle
 from service.video.sources import TelloSource
-
-
-def wait_until(pred, timeout: float = 3.0, step: float = 0.02) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(step)
-    return pred()
 
 
 @pytest.fixture()
@@ -96,7 +89,7 @@ def test_motion_telemetry_goes_quiet_when_the_state_packets_stop(emulator, sourc
     source.connect()
     vehicle.takeoff()
     vehicle.send_velocity(np.array([0.5, 0.0, 0.0, 0.0]))
-    assert wait_until(lambda: (m := vehicle.motion()) is not None and m[0] > 0.3)
+    assert wait_until(lambda: (m := vehicle.motion()) is not None and m[0] > 0.3, timeout=3.0)
     emulator.faults.state_paused = True
     assert wait_until(lambda: vehicle.motion() is None, timeout=2.0)   # STATE_STALE_S after the last packet
     time.sleep(0.2)
