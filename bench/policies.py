@@ -66,6 +66,7 @@ class PipelinePolicy:
 
     def __init__(self, augment: bool = True, ema: str = "ema", kalman: str = "confidence",
                  planner: Optional[str] = "full", critic: bool = True, true_box: bool = False,
+                 true_box_scale: float = 1.0,
                  distractors: bool = True,
                  measured_motion: bool = True, scan_pursuit: bool = True, direct_when_clear: bool = False,
                  guidance: Optional["GuidanceConfig"] = None, close_look: bool = False,
@@ -82,6 +83,7 @@ class PipelinePolicy:
         self.augment, self.ema, self.kalman, self.planner_variant = augment, ema, kalman, planner
         self.distractors = distractors   # the distractor memory (algorithms/perception/distractors.py)
         self.true_box = true_box and planner is not None
+        self.true_box_scale = true_box_scale   # the true box's width and height times this (true_box)
         self._planner_factory: Optional[Callable[[], Any]] = None
         if planner is not None:
             ckpt = planner_checkpoint(planner)
@@ -124,10 +126,12 @@ class PipelinePolicy:
 
     def act(self, obs, info) -> np.ndarray:
         if self.true_box:
-            from algorithms.types import normalize_box
+            from algorithms.types import normalize_box, scale_box_size
             b = info.get("amodal_box")
             h, w = obs.rgb.shape[:2]
-            self.pipe.planner.truth = None if b is None else normalize_box(b, w, h)
+            # true_box_scale: as PipelineConfig.plan_box_scale does to the pipeline's own plan box
+            self.pipe.planner.truth = None if b is None else scale_box_size(normalize_box(b, w, h),
+                                                                             self.true_box_scale)
         # the vehicle's velocity telemetry (None: the pipeline assumes its previous command was flown)
         flown = np.asarray(info["flown"], dtype=np.float64) if self.measured_motion else None
         self.last = self.pipe.step(obs.rgb, obs.stamp, aux=obs.labels, executed_action=flown)   # for --trace

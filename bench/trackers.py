@@ -211,6 +211,9 @@ TRACKERS: dict[str, tuple[str, Callable[[], TrackerPolicy]]] = {
     "oavat-true-box": ("diagnosis: planner conditioned on the ground-truth box", lambda: PipelinePolicy(true_box=True)),
     "oavat-exact-box-true-box": ("diagnosis: the exact-box planner (trained on true boxes only) conditioned on the "
                                  "ground-truth box", lambda: PipelinePolicy(planner="exact-box", true_box=True)),
+    "oavat-true-box-half": ("diagnosis: planner conditioned on the ground-truth box at half its size (as the "
+                            "pipeline's plan box, plan_box_scale 0.5)",
+                            lambda: PipelinePolicy(true_box=True, true_box_scale=0.5)),
     "oavat-guided": ("planner draws guided off the critic's predicted obstacles while sampling",
                      lambda: PipelinePolicy(guidance=default_guidance())),
     "oavat-nobox-guided": ("the no-box planner, guided the same way",

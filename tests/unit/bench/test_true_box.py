@@ -47,6 +47,24 @@ def test_the_diagnosis_is_a_named_tracker_with_a_planner():
     assert not make_tracker("oavat").true_box and not make_tracker("oavat-pid").true_box
 
 
+def test_the_half_size_true_box_is_scaled_about_its_centre_as_the_plan_box_is():
+    from types import SimpleNamespace
+
+    pol = make_tracker("oavat-true-box-half")
+    assert pol.true_box and pol.true_box_scale == 0.5 and make_tracker("oavat-true-box").true_box_scale == 1.0
+
+    class _Pipe:
+        planner = SimpleNamespace(truth=None)
+
+        def step(self, rgb, stamp, aux=None, executed_action=None):
+            return SimpleNamespace(action=np.zeros(4))
+
+    pol.pipe = _Pipe()
+    obs = SimpleNamespace(rgb=np.zeros((120, 160, 3), np.uint8), stamp=0.0, labels=None)
+    pol.act(obs, {"amodal_box": np.array([80.0, 60.0, 32.0, 48.0]), "flown": np.zeros(4)})
+    assert pol.pipe.planner.truth == pytest.approx([0.5, 0.5, 0.1, 0.2])
+
+
 def test_planning_on_the_prediction_is_a_named_configuration():
     assert make_tracker("oavat-plan-on-prediction").overrides["plan_box_lead"] == 1.0
     assert make_tracker("oavat-plan-on-sighting").overrides["plan_box_lead"] == 0.0
