@@ -62,14 +62,8 @@ def make_backends(mobilenet_weights: Optional[str], dinov3_weights: Optional[str
                                 "hsv_v1": HSVStripeDescriptor(HSVStripeConfig(soft=False)),
                                 "hsv_v3": HSVStripeDescriptor(HSVStripeConfig(ratio_bins=6))}
     skipped: dict[str, str] = {}
-    mw = mobilenet_weights or os.environ.get("OAVAT_MOBILENET_WEIGHTS")
-    if not mw:
-        from algorithms.perception.mobilenet import packaged_mobilenet_weights
-        from algorithms.perception.segmenter import OptionalDependencyError
-        try:
-            mw = str(packaged_mobilenet_weights())
-        except OptionalDependencyError:
-            pass
+    from algorithms.perception.mobilenet import find_mobilenet_weights
+    mw = find_mobilenet_weights(mobilenet_weights)
     if mw:
         try:
             from algorithms.perception.mobilenet import FusionDescriptor, MobileNetV2Descriptor
@@ -191,10 +185,10 @@ def summarize(acc: dict) -> tuple[dict, dict]:
                 "n_rank1_frames": len(a["rank1"]),
                 "target_p05": round(float(np.percentile(a["target"], 5)), 4) if a["target"] else math.nan,
                 "distractor_p95": round(float(np.percentile(a["distractor"], 95)), 4) if a["distractor"] else math.nan,
-                "distractor_frame_mean": _mean(a.get("distractor_frames", [])),
-                "n_distractor_frames": len(a.get("distractor_frames", [])),
-                "distractor_hidden": _mean(a.get("distractor_hidden", [])),
-                "n_distractor_hidden": len(a.get("distractor_hidden", [])),
+                "distractor_frame_mean": _mean(a["distractor_frames"]),
+                "n_distractor_frames": len(a["distractor_frames"]),
+                "distractor_hidden": _mean(a["distractor_hidden"]),
+                "n_distractor_hidden": len(a["distractor_hidden"]),
             }
     return out, extra
 
