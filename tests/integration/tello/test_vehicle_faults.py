@@ -13,6 +13,7 @@ from polling import wait_until
 from service.config import RcConfig
 from service.vehicle import TelloVehicle
 from service.video.sources import TelloSource
+from sim.tello.emulator import EmulatorFaults
 
 
 @pytest.fixture()
@@ -21,10 +22,7 @@ def source(emulator, djitellopy_ports):
     src = TelloSource("127.0.0.1", drone_port=emulator.port, local_control_port=control_port,
                       state_port=state_port, video_port=emulator.config.video_port, video_host="127.0.0.1")
     yield src
-    emulator.faults.lost_commands.clear()
-    emulator.faults.lost_replies.clear()
-    emulator.faults.refused.clear()
-    emulator.faults.state_paused = False
+    emulator.faults = EmulatorFaults()   # none: the landing on stop goes through
     src.stop()
 
 
